@@ -1,0 +1,44 @@
+"""mrta: multi-robot task allocation by maximum-weight bigraph matching with pluggable incentives.
+
+The public API is flat and small::
+
+    from mrta import Allocator, Scenario, generate_scenario, run_episode
+
+Importing mrta also registers the Gymnasium environment ``mrta/CollectiveTransport-v0``.
+"""
+
+from mrta.allocator import Allocator, PluginError
+from mrta.interfaces import DEPOT, IncentiveModel, Matcher, Policy, Problem
+from mrta.problems.collective_transport import CollectiveTransport, State
+from mrta.scenario import Scenario, generate_scenario
+from mrta.simulate import Episode, load_trace, run_episode
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "DEPOT",
+    "Allocator",
+    "CollectiveTransport",
+    "Episode",
+    "IncentiveModel",
+    "Matcher",
+    "PluginError",
+    "Policy",
+    "Problem",
+    "Scenario",
+    "State",
+    "generate_scenario",
+    "load_trace",
+    "run_episode",
+]
+
+
+def _register_env() -> None:
+    import gymnasium
+
+    if "mrta/CollectiveTransport-v0" not in gymnasium.registry:
+        gymnasium.register(id="mrta/CollectiveTransport-v0",
+                           entry_point="mrta.env:CollectiveTransportEnv")
+
+
+_register_env()

@@ -1,0 +1,169 @@
+"""Gymnasium view of MRTA-CT: ``mrta/CollectiveTransport-v0`` (registered by ``import mrta``).
+
+One step is one decision of the deciding robot. Robots whose only option is the depot go there
+without a step; the episode terminates once every robot has retired. Observation (a Dict with
+fixed, padded shapes; padding rows are zero and masked out)::
+
+    task_features    (max_tasks, 4)  float32   x, y, deadline, unreserved demand (normalised)
+    task_mask        (max_tasks,)    int8      1 for a real task
+    task_adjacency   (max_tasks, max_tasks)    1 / (1 + ||delta_i - delta_j||)
+    robot_features   (max_robots, 5) float32   x, y, range, payload, next decision time
+    robot_mask       (max_robots,)   int8      1 for a real robot
+    robot_adjacency  (max_robots, max_robots)
+    robot            Discrete(max_robots)      the deciding robot
+    bigraph_mask     (max_robots, max_tasks) int8   the feasibility mask of every robot
+    action_mask      (1 + max_tasks,) int8     depot (always 1) then each task
+    time             (1,) float32              current time / TIME_SCALE
+
+Action: Discrete(1 + max_tasks), 0 = depot, i = task i. Reward: 1/N_T at the decision that
+fully reserves a task, so an episode's return is its completion rate. An action outside the mask
+is replaced by the depot and flagged in ``info["invalid_action"]``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from mrta.features import (ROBOT_FEATURES, TASK_FEATURES, TIME_SCALE, robot_features,
+                           similarity_adjacency, task_features)
+from mrta.interfaces import DEPOT
+from mrta.problems.collective_transport import CollectiveTransport, State
+from mrta.scenario import Scenario, generate_scenario
+
+
+class CollectiveTransportEnv(gym.Env):
+    """MRTA-CT as a Gymnasium environment.
+
+    Args:
+        n_tasks, n_robots: size of generated scenarios (default 50 / 6).
+        max_tasks, max_robots: padded sizes of the observation (default: n_tasks, n_robots).
+        scenarios: play these scenarios in turn instead of generating new ones.
+        generator: keyword options of ``generate_scenario`` (capacity, range, ...).
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, n_tasks: int = 50, n_robots: int = 6, *, max_tasks: int | None = None,
+                 max_robots: int | None = None, scenarios: Sequence[Scenario] | None = None,
+                 generator: dict[str, Any] | None = None) -> None:
+        self.scenarios = list(scenarios) if scenarios is not None else None
+        if self.scenarios is not None:
+            if not self.scenarios:
+                raise ValueError("scenarios: the list is empty")
+            n_tasks = max(s.n_tasks for s in self.scenarios)
+            n_robots = max(s.n_robots for s in self.scenarios)
+        self.n_tasks, self.n_robots = int(n_tasks), int(n_robots)
+        if self.n_tasks < 1 or self.n_robots < 1:
+            raise ValueError(f"n_tasks, n_robots: {n_tasks}, {n_robots} must be >= 1")
+        self.max_tasks = int(max_tasks or self.n_tasks)
+        self.max_robots = int(max_robots or self.n_robots)
+        if self.max_tasks < self.n_tasks or self.max_robots < self.n_robots:
+            raise ValueError(f"max_tasks, max_robots: {self.max_tasks}, {self.max_robots} must "
+                             f"be >= the scenario size {self.n_tasks}, {self.n_robots}")
+        self.generator = dict(generator or {})
+        self.problem = CollectiveTransport()
+        self.state: State | None = None
+        self._next_scenario = 0
+        t, r = self.max_tasks, self.max_robots
+        big = np.float32(1e6)
+        self.observation_space = spaces.Dict({
+            "task_features": spaces.Box(-big, big, (t, TASK_FEATURES), np.float32),
+            "task_mask": spaces.Box(0, 1, (t,), np.int8),
+            "task_adjacency": spaces.Box(0.0, 1.0, (t, t), np.float32),
+            "robot_features": spaces.Box(-big, big, (r, ROBOT_FEATURES), np.float32),
+            "robot_mask": spaces.Box(0, 1, (r,), np.int8),
+            "robot_adjacency": spaces.Box(0.0, 1.0, (r, r), np.float32),
+            "robot": spaces.Discrete(r),
+            "bigraph_mask": spaces.Box(0, 1, (r, t), np.int8),
+            "action_mask": spaces.Box(0, 1, (1 + t,), np.int8),
+            "time": spaces.Box(0.0, big, (1,), np.float32),
+        })
+        self.action_space = spaces.Discrete(1 + t)
+
+    # ---- Gymnasium API -----------------------------------------------------------------
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict]:
+        super().reset(seed=seed)
+        scenario = (options or {}).get("scenario")
+        if scenario is None and self.scenarios is not None:
+            scenario = self.scenarios[self._next_scenario % len(self.scenarios)]
+            self._next_scenario += 1
+        if scenario is None:
+            scenario = generate_scenario(self.n_tasks, self.n_robots, seed=self.np_random,
+                                         **self.generator)
+        if scenario.n_tasks > self.max_tasks or scenario.n_robots > self.max_robots:
+            raise ValueError(f"scenario: {scenario.n_tasks} tasks / {scenario.n_robots} robots "
+                             f"exceed the env's {self.max_tasks} / {self.max_robots}")
+        self.state = self.problem.reset(scenario)
+        self._advance()
+        return self._observation(), self._info()
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
+        if self.state is None or self.state.robot < 0:
+            raise RuntimeError("step() called before reset() or after the episode ended")
+        state = self.state
+        action = int(action)
+        invalid = not (0 <= action <= state.n_tasks) or (
+            action != DEPOT and not state.feasible[state.robot, action - 1])
+        if invalid:
+            action = DEPOT
+        _, reward = self.problem.step(state, state.robot, action)
+        reward += self._advance()
+        terminated = state.robot < 0
+        info = self._info()
+        info["invalid_action"] = invalid
+        return self._observation(), float(reward), terminated, False, info
+
+    # ---- internals -------------------------------------------------------------------------
+    def _advance(self) -> float:
+        """Move to the next robot with a choice, sending robots with none to the depot."""
+        state, reward = self.state, 0.0
+        while (robot := self.problem.next_robot(state)) is not None:
+            if self.problem.has_choice(state, robot):
+                break
+            reward += self.problem.step(state, robot, DEPOT)[1]
+        return reward
+
+    def _info(self) -> dict[str, Any]:
+        state = self.state
+        return {"completion_rate": state.completion_rate(), "time": state.time,
+                "n_tasks": state.n_tasks, "n_robots": state.n_robots}
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        return observation(self.state, self.max_tasks, self.max_robots)
+
+
+def observation(state: State, max_tasks: int | None = None,
+                max_robots: int | None = None) -> dict[str, np.ndarray]:
+    """The padded Dict observation of ``state`` (see the module docstring)."""
+    n_t, n_r = state.n_tasks, state.n_robots
+    t, r = max_tasks or n_t, max_robots or n_r
+    tf, rf = task_features(state), robot_features(state)
+    obs = {
+        "task_features": np.zeros((t, TASK_FEATURES), np.float32),
+        "task_mask": np.zeros(t, np.int8),
+        "task_adjacency": np.zeros((t, t), np.float32),
+        "robot_features": np.zeros((r, ROBOT_FEATURES), np.float32),
+        "robot_mask": np.zeros(r, np.int8),
+        "robot_adjacency": np.zeros((r, r), np.float32),
+        "robot": np.int64(max(state.robot, 0)),
+        "bigraph_mask": np.zeros((r, t), np.int8),
+        "action_mask": np.zeros(1 + t, np.int8),
+        "time": np.array([state.time / TIME_SCALE], np.float32),
+    }
+    obs["task_features"][:n_t] = tf
+    obs["task_mask"][:n_t] = 1
+    obs["task_adjacency"][:n_t, :n_t] = similarity_adjacency(tf)
+    obs["robot_features"][:n_r] = rf
+    obs["robot_mask"][:n_r] = 1
+    obs["robot_adjacency"][:n_r, :n_r] = similarity_adjacency(rf)
+    obs["bigraph_mask"][:n_r, :n_t] = state.feasible
+    obs["action_mask"][0] = 1
+    if state.robot >= 0:
+        obs["action_mask"][1:n_t + 1] = state.feasible[state.robot]
+    return obs
