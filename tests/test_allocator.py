@@ -1,0 +1,157 @@
+"""Allocator: the forms of construction, decisions, episodes and validation of plugin outputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mrta import (DEPOT, Allocator, CollectiveTransport, IncentiveModel, PluginError, Policy,
+                  generate_scenario)
+from mrta_plugins.bigmrta import ExpertIncentive
+
+
+def _state(n_t=20, n_r=4, seed=0):
+    problem = CollectiveTransport()
+    state = problem.reset(generate_scenario(n_t, n_r, seed=seed))
+    problem.next_robot(state)
+    return state
+
+
+def test_readme_example_runs():
+    from mrta import Allocator, generate_scenario
+
+    episode = Allocator("bigmrta").run(generate_scenario(50, 6, seed=0))
+    assert 0 < episode.completion_rate <= 1
+    assert episode.summary()["decisions"] == len(episode.decisions) > 0
+
+
+def test_forms_of_construction():
+    assert Allocator("bigmrta").matcher.name == "hungarian"
+    assert Allocator("bigmrta", matcher="networkx").matcher.name == "networkx"
+    assert Allocator(incentive=ExpertIncentive(), matcher="hungarian").name == "bigmrta"
+    assert Allocator("feasrnd", seed=0).policy.name == "feasrnd"
+    assert Allocator("bigmrta", alpha=100.0).incentive.alpha == 100.0
+    with pytest.raises(ValueError, match="allocator 'nope' is not installed; installed: .*"
+                       "bigmrta"):
+        Allocator("nope")
+    with pytest.raises(ValueError, match="exactly one"):
+        Allocator()
+    with pytest.raises(ValueError, match="matcher 'nope' is not installed"):
+        Allocator("bigmrta", matcher="nope")
+    with pytest.raises(ValueError, match="alpha"):
+        Allocator("bigmrta", alpha=-1)
+    with pytest.raises(ValueError, match="bad options"):
+        Allocator("bigmrta", color="red")
+
+
+def test_expert_incentive_matches_the_formula():
+    state = _state()
+    w = ExpertIncentive().weights(state)
+    d = state.dist
+    for r in range(state.n_robots):
+        p = state.robot_node[r]
+        for i in range(state.n_tasks):
+            t = state.robot_next_time[r] + d[p, i + 1] / state.scenario.speed
+            slack = state.robot_range[r] - (d[p, i + 1] + d[i + 1, 0])
+            expected = max(0.0, slack) * np.exp(-t / 550.0) if state.feasible[r, i] else 0.0
+            assert w[r, i] == pytest.approx(expected, rel=1e-12, abs=1e-15)
+
+
+def test_bigmrta_takes_its_matched_task():
+    state = _state()
+    allocator = Allocator("bigmrta")
+    assignment = allocator.matcher.match(allocator.weights(state))
+    assert allocator.decide(state, state.robot) == assignment[state.robot] + 1
+
+
+def test_unmatched_robot_goes_to_the_depot():
+    class OnlyRobotZero(IncentiveModel):
+        def weights(self, state):
+            w = np.zeros(state.feasible.shape)
+            w[0] = state.feasible[0]
+            return w
+
+    problem = CollectiveTransport()
+    state = problem.reset(generate_scenario(10, 3, seed=0))
+    problem.next_robot(state)
+    problem.step(state, 0, int(np.flatnonzero(state.feasible[0])[0]) + 1)
+    problem.next_robot(state)  # robot 1 now: it has no edge
+    assert Allocator(incentive=OnlyRobotZero()).decide(state, 1) == DEPOT
+
+
+def test_infeasible_edges_are_removed():
+    class Everywhere(IncentiveModel):
+        def weights(self, state):
+            return np.ones(state.feasible.shape)
+
+    state = _state(seed=4)
+    allocator = Allocator(incentive=Everywhere())
+    assert ((allocator.weights(state) > 0) == state.feasible).all()
+    check = allocator.run(generate_scenario(20, 3, seed=1))
+    assert check.completion_rate >= 0
+
+
+@pytest.mark.parametrize("bad,message", [
+    (lambda s: np.ones((1, 1)), "shape"),
+    (lambda s: np.full(s.feasible.shape, np.nan), "not finite"),
+    (lambda s: np.full(s.feasible.shape, np.inf), "not finite"),
+    (lambda s: -np.ones(s.feasible.shape), "negative"),
+])
+def test_bad_incentive_output_names_plugin_and_decision(bad, message):
+    class Bad(IncentiveModel):
+        name = "bad-incentive"
+
+        def weights(self, state):
+            return bad(state)
+
+    state = _state()
+    with pytest.raises(PluginError, match=rf"incentive 'bad-incentive', decision of robot 0 "
+                       rf"at t=0\.000 s: .*{message}"):
+        Allocator(incentive=Bad()).decide(state, state.robot)
+
+
+@pytest.mark.parametrize("action,message", [(99, "unknown"), (1.0, "not an int"),
+                                            (None, "not an int")])
+def test_bad_policy_action_is_refused(action, message):
+    class Bad(Policy):
+        name = "bad-policy"
+
+        def decide(self, state, robot):
+            return action
+
+    state = _state()
+    with pytest.raises(PluginError, match=f"policy 'bad-policy'.*{message}"):
+        Allocator(policy=Bad()).decide(state, state.robot)
+
+
+def test_infeasible_policy_action_is_refused():
+    class Infeasible(Policy):
+        name = "infeasible"
+
+        def decide(self, state, robot):
+            return int(np.flatnonzero(~state.feasible[robot])[0]) + 1
+
+    scenario = generate_scenario(40, 2, seed=0, deadline=(10, 200))
+    with pytest.raises(PluginError, match="policy 'infeasible'.*not feasible"):
+        Allocator(policy=Infeasible()).run(scenario)
+
+
+def test_run_is_reproducible_and_seedable():
+    scenario = generate_scenario(50, 6, seed=2)
+    a = Allocator("feasrnd", seed=3)
+    assert a.run(scenario).decisions == a.run(scenario).decisions
+    assert a.run(scenario, seed=3).decisions == Allocator("feasrnd", seed=3).run(scenario).decisions
+    episode = a.run(scenario)
+    assert episode.policy_calls <= len(episode.decisions)
+    assert episode.decision_time_total >= 0 and episode.decision_times.shape == (
+        episode.policy_calls,)
+
+
+def test_trace_round_trip(tmp_path):
+    from mrta import load_trace
+
+    episode = Allocator("bigmrta").run(generate_scenario(20, 3, seed=0))
+    path = episode.save_trace(tmp_path / "t.json")
+    trace = load_trace(path)
+    assert trace["decisions"] == episode.decisions and trace["allocator"] == "bigmrta"
+    assert trace["scenario"] == episode.scenario

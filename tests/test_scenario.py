@@ -1,0 +1,128 @@
+"""Scenario: generator, file round trip and validation of every field."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mrta import Scenario, generate_scenario
+from mrta.scenario import load_scenarios
+
+
+def _valid() -> dict:
+    return generate_scenario(4, 2, seed=0).to_dict()
+
+
+def test_generator_is_seeded_and_follows_the_distribution():
+    a, b = generate_scenario(200, 6, seed=7), generate_scenario(200, 6, seed=7)
+    assert a == b and a != generate_scenario(200, 6, seed=8)
+    assert a.demand.min() >= 1 and a.demand.max() <= 10 and a.demand.dtype == np.int64
+    assert (a.deadline >= 165).all() and (a.deadline <= 550).all()
+    assert (a.task_xy >= 0).all() and (a.task_xy <= 1).all()
+    assert (a.n_robots, a.capacity, a.range, a.speed) == (6, 6, 4.0, 0.01)
+
+
+def test_generator_parameters():
+    s = generate_scenario(10, 3, seed=1, capacity=2, range=1.5, speed=0.02, demand=(3, 3),
+                          deadline=(10, 20), area=5.0)
+    assert (s.demand == 3).all() and s.capacity == 2 and s.range == 1.5 and s.speed == 0.02
+    assert (s.deadline >= 10).all() and (s.deadline <= 20).all() and s.task_xy.max() > 1
+
+
+def test_file_round_trip(tmp_path):
+    s = generate_scenario(30, 5, seed=3)
+    path = s.save(tmp_path / "s.json")
+    assert Scenario.load(path) == s
+    data = json.loads(path.read_text())
+    assert data["format"] == "mrta-scenario/1"
+    assert set(data["tasks"]) == {"x", "y", "demand", "deadline"}
+    assert set(data["robots"]) == {"count", "capacity", "range", "speed"}
+    assert load_scenarios(tmp_path) == [s]
+
+
+def test_distances_are_euclidean_in_node_order():
+    s = generate_scenario(5, 1, seed=0)
+    d = s.distances()
+    assert d.shape == (6, 6) and np.allclose(d, d.T) and np.allclose(np.diag(d), 0)
+    assert np.isclose(d[0, 3], np.linalg.norm(s.depot - s.task_xy[2]))
+
+
+def _set(data: dict, path: str, value) -> dict:
+    *head, last = path.split(".")
+    node = data
+    for key in head:
+        node = node[key]
+    node[last] = value
+    return data
+
+
+BAD = [
+    ("tasks.x", [float("nan"), 0.1, 0.2, 0.3], r"tasks\.x\[0\]: nan must be finite"),
+    ("tasks.y", [0.1, float("inf"), 0.2, 0.3], r"tasks\.y\[1\]: inf must be finite"),
+    ("depot", [0.5, float("nan")], r"depot\[1\]: nan must be finite"),
+    ("tasks.demand", [1, -2, 3, 4], r"tasks\.demand\[1\]: -2.* must be > 0"),
+    ("tasks.demand", [1, 2.5, 3, 4], r"tasks\.demand\[1\]: 2\.5 .*must be an integer"),
+    ("tasks.deadline", [100, 0, 3, 4], r"tasks\.deadline\[1\]: 0 .*must be > 0"),
+    ("tasks.deadline", [100, -5.0, 3, 4], r"tasks\.deadline\[1\]: -5\.0 .*must be > 0"),
+    ("robots.count", 0, r"robots\.count: 0 must be > 0"),
+    ("robots.count", 2.5, r"robots\.count: 2\.5 must be an integer"),
+    ("robots.capacity", -1, r"robots\.capacity: -1 must be > 0"),
+    ("robots.range", "far", r"robots\.range: 'far' must be a number"),
+    ("robots.speed", True, r"robots\.speed: True must be a number"),
+    ("tasks.demand", [1, 2, 3], r"tasks\.demand: has 3 values but tasks\.x has 4"),
+    ("tasks.y", [0.1, 0.2], r"tasks\.y: has 2 values but tasks\.x has 4"),
+    ("format", "mrta-scenario/2", r"format: 'mrta-scenario/2' is not supported"),
+    ("tasks.x", "abc", r"tasks\.x: 'abc' must be a list of numbers"),
+    ("tasks.x", [], r"tasks\.y: has 4 values but tasks\.x has 0"),
+    ("depot", [1, 2, 3], r"depot: \[1, 2, 3\] must be \[x, y\]"),
+    ("tasks.x", [1e300, 0, 0, 0], r"tasks\.x\[0\]: 1e\+300 is out of range"),
+]
+
+
+@pytest.mark.parametrize("path,value,message", BAD, ids=[f"{b[0]}={b[1]!r}"[:40] for b in BAD])
+def test_bad_fields_name_the_field_and_value(path, value, message):
+    with pytest.raises(ValueError, match=message):
+        Scenario.from_dict(_set(_valid(), path, value))
+
+
+@pytest.mark.parametrize("text,message", [
+    ("{not json", "malformed JSON"),
+    ("[1, 2]", "scenario: 'list' must be a JSON object"),
+    ('{"format": "mrta-scenario/1"}', "depot: missing"),
+    ('{"format": "mrta-scenario/1", "depot": [0, 0], "tasks": {}, "robots": {}}',
+     "tasks.x: missing"),
+    ("", "malformed JSON"),
+    ('{"format": NaN}', "NaN is not valid JSON"),
+    ("[" * 100000 + "]" * 100000, "nested too deeply|malformed"),
+])
+def test_bad_files_are_clean_value_errors(tmp_path, text, message):
+    path = tmp_path / "bad.json"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=message) as info:
+        Scenario.load(path)
+    assert str(path) in str(info.value)
+
+
+def test_missing_file_and_binary_file(tmp_path):
+    with pytest.raises(ValueError, match="cannot read"):
+        Scenario.load(tmp_path / "nope.json")
+    (tmp_path / "bin.json").write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(ValueError, match="not UTF-8"):
+        Scenario.load(tmp_path / "bin.json")
+
+
+def test_generator_refuses_bad_arguments():
+    with pytest.raises(ValueError, match="n_robots: 0 must be > 0"):
+        generate_scenario(5, 0)
+    with pytest.raises(ValueError, match="demand bounds"):
+        generate_scenario(5, 1, demand=(5, 2))
+    with pytest.raises(ValueError, match="deadline bounds"):
+        generate_scenario(5, 1, deadline=(float("nan"), 2))
+
+
+def test_arrays_are_read_only():
+    s = generate_scenario(5, 1, seed=0)
+    with pytest.raises(ValueError):
+        s.demand[0] = 3
