@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
 from mrta.files import read_json, write_json
 
@@ -40,7 +41,8 @@ def _fail(name: str, value: object, why: str) -> ValueError:
     return ValueError(f"{name}: {text} {why}")
 
 
-def _number(name: str, value: object, *, positive: bool = False, integer: bool = False) -> float:
+def number_field(name: str, value: object, *, positive: bool = False,
+                 integer: bool = False) -> float:
     """One finite real number from a JSON value; booleans and strings are refused."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise _fail(name, value, "must be a number")
@@ -140,12 +142,12 @@ class Scenario:
             if len(arr) != n_tasks:
                 raise ValueError(f"{name}: has {len(arr)} values but tasks.x has {n_tasks}; "
                                  "every task list must have one value per task")
-        n_robots = _number("robots.count", self.n_robots, positive=True, integer=True)
+        n_robots = number_field("robots.count", self.n_robots, positive=True, integer=True)
         if n_robots > MAX_COUNT:
             raise _fail("robots.count", self.n_robots, f"is too large (at most {MAX_COUNT})")
-        capacity = _number("robots.capacity", self.capacity, positive=True, integer=True)
-        rng = _number("robots.range", self.range, positive=True)
-        speed = _number("robots.speed", self.speed, positive=True)
+        capacity = number_field("robots.capacity", self.capacity, positive=True, integer=True)
+        rng = number_field("robots.range", self.range, positive=True)
+        speed = number_field("robots.speed", self.speed, positive=True)
         task_xy = np.stack([x, y], axis=1)
         arrays = {"depot": depot, "task_xy": task_xy, "demand": demand.astype(np.int64),
                   "deadline": deadline}
@@ -169,8 +171,7 @@ class Scenario:
     def distances(self) -> np.ndarray:
         """(N_T + 1, N_T + 1) Euclidean distances between depot and tasks, km (node order)."""
         xy = self.node_xy()
-        diff = xy[:, None, :] - xy[None, :, :]
-        return np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+        return cdist(xy, xy)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Scenario):
@@ -273,11 +274,11 @@ def generate_scenario(n_tasks: int = 50, n_robots: int = 6, seed: int | np.rando
         deadline: bounds (low, high) of task deadlines, s (uniform).
         area: side of the square [0, area]^2 (km) holding the depot and the tasks.
     """
-    n_tasks = int(_number("n_tasks", n_tasks, positive=True, integer=True))
-    n_robots = int(_number("n_robots", n_robots, positive=True, integer=True))
-    area = _number("area", area, positive=True)
-    lo_w, hi_w = (_number("demand bounds", v, positive=True, integer=True) for v in demand)
-    lo_d, hi_d = (_number("deadline bounds", v, positive=True) for v in deadline)
+    n_tasks = int(number_field("n_tasks", n_tasks, positive=True, integer=True))
+    n_robots = int(number_field("n_robots", n_robots, positive=True, integer=True))
+    area = number_field("area", area, positive=True)
+    lo_w, hi_w = (number_field("demand bounds", v, positive=True, integer=True) for v in demand)
+    lo_d, hi_d = (number_field("deadline bounds", v, positive=True) for v in deadline)
     if lo_w > hi_w:
         raise _fail("demand bounds", demand, "must be (low, high) with low <= high")
     if lo_d > hi_d:

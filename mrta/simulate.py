@@ -26,6 +26,7 @@ from mrta.files import read_json, write_json
 from mrta.interfaces import DEPOT, Policy, Problem
 from mrta.problems.collective_transport import CollectiveTransport
 from mrta.scenario import Scenario
+from mrta.scenario import number_field
 
 TRACE_FORMAT = "mrta-trace/1"
 _RECORD_KEYS = ("time", "robot", "action", "delivered", "arrival")
@@ -173,11 +174,9 @@ def parse_trace(data: object) -> dict[str, Any]:
         if not isinstance(rec, Mapping):
             raise ValueError(f"decisions[{k}]: {type(rec).__name__} must be an object")
         for key in _RECORD_KEYS:
-            value = rec.get(key)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"decisions[{k}].{key}: {value!r} must be a number")
-            if not np.isfinite(value):
-                raise ValueError(f"decisions[{k}].{key}: {value!r} must be finite")
+            if key not in rec:
+                raise ValueError(f"decisions[{k}].{key}: missing from the record")
+            number_field(f"decisions[{k}].{key}", rec[key])
         for key, high in (("robot", n_r - 1), ("action", n_t), ("delivered", None)):
             value = rec[key]
             if value != int(value) or value < 0 or (high is not None and value > high):
@@ -189,7 +188,8 @@ def parse_trace(data: object) -> dict[str, Any]:
             for c in completed):
         raise ValueError(f"completed: must be a list of task numbers 1..{n_t}")
     rate = data["completion_rate"]
-    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not 0 <= rate <= 1:
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not 0 <= rate <= 1 \
+            or rate != rate:
         raise ValueError(f"completion_rate: {rate!r} must be a number in [0, 1]")
     out = dict(data)
     out["scenario"] = scenario

@@ -27,6 +27,7 @@ import numpy as np
 
 from mrta.hookspecs import hookimpl
 from mrta.interfaces import DEPOT, Problem
+from mrta.memory import check_fits
 from mrta.scenario import Scenario
 
 
@@ -155,6 +156,7 @@ class CollectiveTransport(Problem):
         """Every robot at the depot at t = 0 with full payload and range."""
         if not isinstance(scenario, Scenario):
             raise TypeError(f"scenario: expected a Scenario, got {type(scenario).__name__}")
+        check_fits(scenario.n_tasks, scenario.n_robots)
         return State(scenario)
 
     def next_robot(self, state: State) -> int | None:
