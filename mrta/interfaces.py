@@ -43,8 +43,12 @@ class Problem(ABC):
         """
 
     @abstractmethod
-    def step(self, state: State, robot: int, action: int) -> tuple[dict[str, Any], float]:
+    def step(self, state: State, robot: int, action: int) -> tuple[dict[str, Any] | None, float]:
         """Apply ``robot``'s decision ``action``; returns the trace record and the reward."""
+
+    def has_choice(self, state: State, robot: int) -> bool:
+        """False when ``robot`` has nothing to choose (the simulator then decides for it)."""
+        return True
 
 
 class IncentiveModel(ABC):
