@@ -18,7 +18,7 @@ $(VENV)/.installed: pyproject.toml
 setup: $(VENV)/.installed
 
 demo: setup
-	$(VENV)/bin/mrta demo
+	$(VENV)/bin/mrta benchmark --quick --out results/quick
 
 test: setup
 	$(PY) -m pytest -q -n 2 tests

@@ -17,6 +17,12 @@ from typing import Any, IO
 MAX_JSON_BYTES = 512 * 1024 * 1024
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write(path: str | os.PathLike[str], write: Callable[[IO[Any]], None], *,
                  binary: bool = False) -> Path:
     """Call ``write(file)`` on a temporary file beside ``path``, then rename it onto ``path``."""
@@ -29,6 +35,7 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[IO[Any]], None],
             write(handle)
             handle.flush()
             os.fsync(handle.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual file mode
         os.replace(tmp, path)
     except BaseException:
         try:
