@@ -1,0 +1,1 @@
+"""Analyses of allocators: ``sinkhorn`` compares learned and expert bigraph weights."""
