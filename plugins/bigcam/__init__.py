@@ -1,0 +1,29 @@
+"""BiG-CAM: the learned bigraph incentive (an IncentiveModel, SPEC section 2).
+
+``Allocator("bigcam")`` loads the shipped model (``models/default.pt`` of this package) and
+matches its weights with the hungarian matcher; ``Allocator("bigcam", checkpoint=...)`` takes a
+trained one (a path, a run folder or a shipped model's name); ``bigraph="nearest"`` restricts
+the bigraph to the deciding robot, its 5 nearest peers and 50 nearest tasks, as the paper does
+for large scenarios. torch is imported only when the incentive is built.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from mrta.hookspecs import hookimpl
+
+
+def create(**options: Any) -> Any:
+    """Build the BiG-CAM incentive (options: see
+    :class:`mrta_plugins.bigcam.incentive.BiGCAMIncentive`)."""
+    try:
+        from mrta_plugins.bigcam.incentive import BiGCAMIncentive
+    except ImportError as exc:
+        raise ValueError(f"bigcam needs torch (pip install 'mrta[rl]'): {exc}") from None
+    return BiGCAMIncentive(**options)
+
+
+@hookimpl
+def register_incentives(register: Any) -> None:
+    register("bigcam", create)

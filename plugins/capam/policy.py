@@ -1,0 +1,71 @@
+"""The CapAM Policy: a trained :class:`mrta.nn.capam.CapAMNet` deciding for one robot."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+import torch
+
+from mrta.interfaces import DEPOT, Policy
+from mrta.nn.capam import CapAMNet, CapAMTasks
+from mrta.nn.inputs import TaskCache, live_inputs
+from mrta.rl.checkpoint import load_network, resolve_checkpoint
+
+
+class CapAMPolicy(Policy):
+    """CapAM: the most probable action of the network (or a sample, ``sample=True``).
+
+    Args:
+        checkpoint: a checkpoint file, a run folder (its ``model.pt``) or a shipped model's
+            name; None: the shipped ``default`` model.
+        network: a CapAMNet to use instead of a checkpoint (tests, experiments).
+        sample: sample the action from the policy (with the episode's generator) instead of
+            taking the most probable one.
+        threads: torch CPU threads (None: leave torch's setting).
+    """
+
+    name = "capam"
+
+    def __init__(self, checkpoint: str | os.PathLike[str] | None = None, *,
+                 network: CapAMNet | None = None, sample: bool = False,
+                 threads: int | None = None) -> None:
+        if network is None:
+            network, _ = load_network(resolve_checkpoint("capam", checkpoint), "capam")
+        elif not isinstance(network, CapAMNet):
+            raise ValueError(f"network: {type(network).__name__} is not a CapAMNet")
+        if threads is not None:
+            if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+                raise ValueError(f"threads: {threads!r} must be an integer >= 1")
+            torch.set_num_threads(threads)
+        self.net = network.eval()
+        self.sample = bool(sample)
+        self.rng = np.random.default_rng(0)
+        self._tasks = TaskCache()
+
+    def __repr__(self) -> str:
+        return f"CapAMPolicy(hidden={self.net.arch['hidden']}, sample={self.sample})"
+
+    def reset(self, scenario: Any, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self._tasks.clear()
+
+    def log_probs(self, state: Any, robot: int) -> np.ndarray:
+        """(1 + N_T,) log-probabilities of ``robot``'s actions (-inf where infeasible)."""
+        x, live = live_inputs(state, robot)
+        with torch.inference_mode():
+            tasks: CapAMTasks = self._tasks.get(x, live, self.net.encode_tasks)
+            logp, _ = self.net.forward_encoded(x, tasks)
+        out = np.full(1 + state.n_tasks, -np.inf)
+        out[0] = float(logp[0, 0])
+        out[1 + live.numpy()] = logp[0, 1:].double().numpy()
+        return out
+
+    def decide(self, state: Any, robot: int) -> int:
+        logp = self.log_probs(state, robot)
+        if self.sample:
+            p = np.exp(logp - logp.max())
+            return int(self.rng.choice(p.size, p=p / p.sum()))
+        action = int(np.argmax(logp))
+        return DEPOT if not np.isfinite(logp[action]) else action

@@ -1,0 +1,160 @@
+"""The capam plugin and CapAMNet: shapes, masks, feasibility, equivariance, train/run parity."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from mrta_plugins.capam.policy import CapAMPolicy
+
+from mrta import Allocator, CollectiveTransport, generate_scenario
+from mrta.nn.capam import CapAMNet
+from mrta.nn.inputs import ModelInputs, from_observation, from_state
+from mrta.rl.checkpoint import model_checkpoint, save_checkpoint
+from mrta.rl.envs import TrainingEnv
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def net() -> CapAMNet:
+    torch.manual_seed(0)
+    return CapAMNet(hidden=16, heads=4).eval()
+
+
+@pytest.fixture()
+def model_path(net: CapAMNet, tmp_path: Path) -> Path:
+    return save_checkpoint(tmp_path / "capam.pt", model_checkpoint(net))
+
+
+def random_states(n_tasks: int, n_robots: int, count: int, seed: int):
+    """Decision states (with a choice) met by Feas-Rnd on seeded scenarios."""
+    problem, rng = CollectiveTransport(), np.random.default_rng(seed)
+    found = 0
+    while found < count:
+        state = problem.reset(generate_scenario(n_tasks, n_robots, seed=int(rng.integers(1e9))))
+        while (robot := problem.next_robot(state)) is not None and found < count:
+            feasible = np.flatnonzero(state.feasible[robot])
+            if feasible.size:
+                found += 1
+                yield state, robot
+            action = int(rng.choice(feasible)) + 1 if feasible.size else 0
+            problem.step(state, robot, action)
+
+
+@pytest.mark.parametrize("n_tasks,n_robots", [(5, 2), (50, 6), (120, 24)])
+def test_log_probabilities_shape_and_mask(net: CapAMNet, n_tasks: int, n_robots: int) -> None:
+    for state, robot in random_states(n_tasks, n_robots, 3, seed=n_tasks):
+        logp = CapAMPolicy(network=net).log_probs(state, robot)
+        assert logp.shape == (1 + n_tasks,)
+        feasible = np.concatenate([[True], state.feasible[robot]])
+        assert np.isfinite(logp[feasible]).all() and np.isneginf(logp[~feasible]).all()
+        assert np.exp(logp[feasible]).sum() == pytest.approx(1.0, abs=1e-5)
+
+
+def test_never_an_infeasible_choice_over_1000_states(model_path: Path) -> None:
+    greedy = Allocator("capam", checkpoint=str(model_path), check=True)
+    sampling = Allocator("capam", checkpoint=str(model_path), sample=True)
+    sampling.reset(None, np.random.default_rng(0))
+    n = 0
+    for size in [(50, 6), (20, 3), (80, 12)]:
+        for state, robot in random_states(*size, count=334, seed=size[0]):
+            for allocator in (greedy, sampling):
+                action = allocator.decide(state, robot)  # check=True raises if infeasible
+                assert action == 0 or state.feasible[robot, action - 1]
+            n += 1
+    assert n >= 1000
+
+
+def _permute(x: ModelInputs, tasks: torch.Tensor | None = None,
+             robots: torch.Tensor | None = None) -> ModelInputs:
+    if tasks is not None:
+        x = x._replace(task_features=x.task_features[:, tasks], task_mask=x.task_mask[:, tasks],
+                       bigraph_mask=x.bigraph_mask[:, :, tasks],
+                       action_mask=torch.cat([x.action_mask[:, :1],
+                                              x.action_mask[:, 1:][:, tasks]], 1))
+    if robots is not None:
+        inverse = torch.argsort(robots)
+        x = x._replace(robot_features=x.robot_features[:, robots],
+                       robot_mask=x.robot_mask[:, robots], bigraph_mask=x.bigraph_mask[:, robots],
+                       robot=inverse[x.robot])
+    return x
+
+
+def test_equivariance_under_task_and_robot_permutations(net: CapAMNet) -> None:
+    gen = torch.Generator().manual_seed(5)
+    for state, robot in random_states(40, 7, 4, seed=3):
+        x = from_state(state, robot)
+        with torch.no_grad():
+            logp, value = net(x)
+            perm_t = torch.randperm(40, generator=gen)
+            logp_t, value_t = net(_permute(x, tasks=perm_t))
+            perm_r = torch.randperm(7, generator=gen)
+            logp_r, value_r = net(_permute(x, robots=perm_r))
+        torch.testing.assert_close(logp_t[:, 1:], logp[:, 1:][:, perm_t], rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(logp_t[:, 0], logp[:, 0], rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(logp_r, logp, rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(value_t, value, rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(value_r, value, rtol=1e-5, atol=1e-5)
+
+
+def test_padded_batch_equals_single_states(net: CapAMNet) -> None:
+    env = TrainingEnv(30, 5)
+    small = TrainingEnv(30, 5)
+    small.env = type(small.env)(18, 3, max_tasks=30, max_robots=5)
+    obs = [env.reset(seed=1)[0], small.reset(seed=2)[0]]
+    batch = {k: torch.as_tensor(np.stack([o[k] for o in obs])) for k in obs[0]}
+    with torch.no_grad():
+        logp, _ = net(from_observation(batch))
+        for i, e in enumerate((env, small)):
+            alone = CapAMPolicy(network=net).log_probs(e.state, e.state.robot)
+            n = e.state.n_tasks
+            got = logp[i, :n + 1].double().numpy()
+            finite = np.isfinite(alone)
+            np.testing.assert_allclose(got[finite], alone[finite], rtol=1e-5, atol=1e-5)
+            assert torch.isneginf(logp[i, n + 1:]).all()
+
+
+def test_plugin_decides_as_the_trained_sb3_policy(net: CapAMNet) -> None:
+    from mrta.rl.policies import CapAMPolicy as SB3CapAM
+
+    env = TrainingEnv(25, 4)
+    policy = SB3CapAM(env.observation_space, env.action_space, lambda _: 1e-4,
+                      arch=dict(net.arch))
+    policy.net.load_state_dict(net.state_dict())
+    plugin = CapAMPolicy(network=net)
+    obs, _ = env.reset(seed=4)
+    for _ in range(30):
+        action, _ = policy.predict(obs, deterministic=True)
+        assert int(action) == plugin.decide(env.state, env.state.robot)
+        obs, _, terminated, _, _ = env.step(int(action))
+        if terminated:
+            break
+
+
+def test_task_cache_gives_the_same_decisions(net: CapAMNet) -> None:
+    scenario = generate_scenario(60, 8, seed=9)
+    cached = Allocator(policy=CapAMPolicy(network=net)).run(scenario)
+    fresh_policy = CapAMPolicy(network=net)
+    original = fresh_policy.log_probs
+
+    def uncached(state, robot):
+        fresh_policy._tasks.clear()
+        return original(state, robot)
+
+    fresh_policy.log_probs = uncached
+    fresh = Allocator(policy=fresh_policy).run(scenario)
+    assert [d["action"] for d in cached.decisions] == [d["action"] for d in fresh.decisions]
+
+
+def test_bad_options_are_value_errors(net: CapAMNet) -> None:
+    with pytest.raises(ValueError, match="not a CapAMNet"):
+        CapAMPolicy(network=torch.nn.Linear(2, 2))
+    with pytest.raises(ValueError, match="threads"):
+        CapAMPolicy(network=net, threads=0)
+    with pytest.raises(ValueError, match="bad options"):
+        Allocator("capam", colour="red")

@@ -1,0 +1,195 @@
+"""mrta.rl.checkpoint: round trip, and a clear ValueError for every bad file."""
+
+from __future__ import annotations
+
+import io
+import os
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from mrta import Allocator, generate_scenario
+from mrta.nn.bigcam import BiGCAMNet
+from mrta.nn.capam import CapAMNet
+from mrta.nn.inputs import from_state
+from mrta.problems.collective_transport import CollectiveTransport
+from mrta.rl import checkpoint as ckpt
+from mrta.rl.checkpoint import (
+    FORMAT,
+    Checkpoint,
+    build_network,
+    load_checkpoint,
+    load_network,
+    model_checkpoint,
+    resolve_checkpoint,
+    save_checkpoint,
+)
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture()
+def capam_file(tmp_path: Path) -> Path:
+    torch.manual_seed(0)
+    return save_checkpoint(tmp_path / "capam.pt",
+                           model_checkpoint(CapAMNet(hidden=16, heads=4), {"steps": 7}))
+
+
+def _state():
+    problem = CollectiveTransport()
+    state = problem.reset(generate_scenario(20, 4, seed=1))
+    problem.next_robot(state)
+    return state
+
+
+@pytest.mark.parametrize("cls", [CapAMNet, BiGCAMNet])
+def test_round_trip_gives_the_same_network(tmp_path: Path, cls: type) -> None:
+    torch.manual_seed(1)
+    net = cls(hidden=16, layers=1, powers=2, hops=1, heads=2).eval()
+    path = save_checkpoint(tmp_path / "m.pt", model_checkpoint(net, {"steps": 123}))
+    loaded, data = load_network(path, net.kind)
+    assert data.arch == net.arch and data.training["steps"] == 123 and data.resume is None
+    x = from_state(_state())
+    with torch.no_grad():
+        for a, b in zip(net(x), loaded(x)):
+            assert torch.equal(a, b)
+    assert not list(tmp_path.glob(".*.tmp"))  # written atomically, no temporary left
+
+
+def test_extra_tensors_and_resume_state_round_trip(tmp_path: Path) -> None:
+    net = CapAMNet(hidden=8, heads=2)
+    extra = {"optimizer.state.0.step": torch.tensor(3.0), "rng.torch": torch.get_rng_state(),
+             "rng.numpy_keys": torch.arange(5)}
+    c = Checkpoint("capam", net.arch, net.state_dict(), {"a": 1}, {"num_timesteps": 9,
+                                                                   "big": 2 ** 100}, extra)
+    back = load_checkpoint(save_checkpoint(tmp_path / "r.pt", c))
+    assert back.resume == {"num_timesteps": 9, "big": 2 ** 100}
+    assert set(back.tensors) == set(extra)
+    assert torch.equal(back.tensors["rng.torch"], extra["rng.torch"])
+
+
+def test_missing_folder_and_random_bytes(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="cannot read"):
+        load_checkpoint(tmp_path / "nope.pt")
+    with pytest.raises(ValueError, match="folder"):
+        load_checkpoint(tmp_path)
+    (tmp_path / "junk.pt").write_bytes(os.urandom(2000))
+    with pytest.raises(ValueError, match="not a readable mrta checkpoint"):
+        load_checkpoint(tmp_path / "junk.pt")
+
+
+def test_truncated_file(capam_file: Path) -> None:
+    data = capam_file.read_bytes()
+    for size in (0, 10, len(data) // 2, len(data) - 7):
+        capam_file.write_bytes(data[:size])
+        with pytest.raises(ValueError, match="checkpoint"):
+            load_checkpoint(capam_file)
+
+
+def test_tampered_weights_are_detected(capam_file: Path) -> None:
+    payload = torch.load(capam_file, weights_only=True)
+    name = next(k for k in payload["tensors"] if k.startswith("model."))
+    payload["tensors"][name] = payload["tensors"][name] + 1e-3
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    capam_file.write_bytes(buffer.getvalue())
+    with pytest.raises(ValueError, match="digest mismatch"):
+        load_checkpoint(capam_file)
+    payload["meta"] = payload["meta"].replace('"steps": 7', '"steps": 8')
+    with pytest.raises(ValueError, match="digest"):
+        torch.save(payload, capam_file)
+        load_checkpoint(capam_file)
+
+
+def test_pickled_code_is_never_executed(tmp_path: Path) -> None:
+    marker = tmp_path / "pwned"
+
+    class Exploit:
+        def __reduce__(self):
+            return (os.system, (f"touch {marker}",))
+
+    path = tmp_path / "evil.pt"
+    with open(path, "wb") as handle:
+        torch.save({"format": FORMAT, "x": Exploit()}, handle, pickle_module=pickle)
+    with pytest.raises(ValueError, match="not a readable"):
+        load_checkpoint(path)
+    assert not marker.exists()
+
+
+def test_not_a_checkpoint_and_wrong_format(tmp_path: Path) -> None:
+    torch.save({"weights": torch.zeros(2)}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="format"):
+        load_checkpoint(tmp_path / "other.pt")
+    torch.save({"format": FORMAT, "meta": 3}, tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match="malformed"):
+        load_checkpoint(tmp_path / "bad.pt")
+
+
+def test_incompatible_models_and_architectures(tmp_path: Path, capam_file: Path) -> None:
+    with pytest.raises(ValueError, match="incompatible"):
+        load_network(capam_file, "bigcam")
+    with pytest.raises(ValueError, match="incompatible"):
+        Allocator("bigcam", checkpoint=str(capam_file))
+    c = load_checkpoint(capam_file)
+    wrong = Checkpoint("capam", {**c.arch, "hidden": 32}, c.weights, c.training)
+    with pytest.raises(ValueError, match="shape"):
+        build_network(load_checkpoint(save_checkpoint(tmp_path / "w.pt", wrong)))
+    unknown = Checkpoint("capam", {**c.arch, "colour": "red"}, c.weights)
+    with pytest.raises(ValueError, match="architecture"):
+        build_network(unknown)
+    missing = Checkpoint("capam", c.arch, dict(list(c.weights.items())[1:]))
+    with pytest.raises(ValueError, match="missing"):
+        build_network(missing)
+    bad_arch = Checkpoint("capam", {**c.arch, "heads": 3}, c.weights)
+    with pytest.raises(ValueError, match="divisible"):
+        build_network(bad_arch)
+    nan = {k: v.clone() for k, v in c.weights.items()}
+    key = next(iter(nan))
+    nan[key].view(-1)[0] = float("nan")
+    with pytest.raises(ValueError, match="not finite"):
+        build_network(Checkpoint("capam", c.arch, nan))
+    with pytest.raises(ValueError, match="model"):
+        save_checkpoint(tmp_path / "x.pt", Checkpoint("gpt", {}, {}))
+
+
+def test_resolve_checkpoint_paths_folders_and_shipped_names(tmp_path: Path, capam_file: Path,
+                                                            monkeypatch: pytest.MonkeyPatch
+                                                            ) -> None:
+    assert resolve_checkpoint("capam", capam_file) == capam_file
+    run = tmp_path / "run"
+    run.mkdir()
+    with pytest.raises(ValueError, match="no model.pt"):
+        resolve_checkpoint("capam", run)
+    (run / "model.pt").write_bytes(capam_file.read_bytes())
+    assert resolve_checkpoint("capam", run) == run / "model.pt"
+    monkeypatch.setattr(ckpt, "shipped_models", lambda model: {})
+    with pytest.raises(ValueError, match="no trained model is shipped.*mrta train capam"):
+        resolve_checkpoint("capam", None)
+    with pytest.raises(ValueError, match="neither a file nor a shipped model"):
+        resolve_checkpoint("capam", "nonexistent-name")
+    monkeypatch.setattr(ckpt, "shipped_models", lambda model: {"default": capam_file,
+                                                               "small": capam_file})
+    assert resolve_checkpoint("capam", None) == capam_file
+    assert resolve_checkpoint("capam", "small") == capam_file
+    # A shipped default is a drop-in: the plugin loads it with no option.
+    policy = Allocator("capam", check=True)
+    episode = policy.run(generate_scenario(15, 3, seed=2))
+    assert 0.0 <= episode.completion_rate <= 1.0
+
+
+def test_shipped_models_are_package_data() -> None:
+    for model in ("capam", "bigcam"):
+        shipped = ckpt.shipped_models(model)
+        assert all(p.suffix == ".pt" and p.parent.name == "models" for p in shipped.values())
+
+
+def test_model_file_is_small(capam_file: Path) -> None:
+    # The model-only file holds the weights (float32) plus a little metadata.
+    net, _ = load_network(capam_file, "capam")
+    n = sum(p.numel() for p in net.parameters())
+    assert capam_file.stat().st_size < 4 * n + 64_000
+    assert np.isfinite(n)
