@@ -21,9 +21,20 @@ def create(**options: Any) -> Any:
         from mrta_plugins.bigcam.incentive import BiGCAMIncentive
     except ImportError as exc:
         raise ValueError(f"bigcam needs torch (pip install 'mrta[rl]'): {exc}") from None
+    # One torch thread unless asked: on small machines a second thread costs more than it buys,
+    # and benchmark workers run in parallel processes (docs/learned.md, inference speed).
+    options.setdefault("threads", 1)
     return BiGCAMIncentive(**options)
+
+
+def create_nearest(**options: Any) -> Any:
+    """BiG-CAM on the paper's reduced bigraph (the decider, 5 nearest robots, 50 nearest
+    tasks): ``bigcam`` with ``bigraph="nearest"``, registered under its own name so that a
+    benchmark compares both."""
+    return create(**{"bigraph": "nearest", **options})
 
 
 @hookimpl
 def register_incentives(register: Any) -> None:
     register("bigcam", create)
+    register("bigcam-nearest", create_nearest)

@@ -19,6 +19,7 @@ def create(**options: Any) -> Any:
         from mrta_plugins.capam.policy import CapAMPolicy
     except ImportError as exc:
         raise ValueError(f"capam needs torch (pip install 'mrta[rl]'): {exc}") from None
+    options.setdefault("threads", 1)  # one torch thread unless asked (see bigcam)
     return CapAMPolicy(**options)
 
 
