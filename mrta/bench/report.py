@@ -17,8 +17,8 @@ from typing import Any
 from mrta.bench.grid import Size
 
 #: Paper names of the built-in allocators.
-PAPER_LABELS = {"bigcam": "BiG-CAM", "bigmrta": "BiG-MRTA", "capam": "CapAM",
-                "feasrnd": "Feas-Rnd"}
+PAPER_LABELS = {"bigcam": "BiG-CAM", "bigcam-nearest": "BiG-CAM (nearest)",
+                "bigmrta": "BiG-MRTA", "capam": "CapAM", "feasrnd": "Feas-Rnd"}
 
 #: The paper's Table I (SPEC section 3): (N_T, N_R) -> allocator -> (total s per episode,
 #: s per decision), on a Xeon CPU.
@@ -40,6 +40,9 @@ PAPER_TABLE_I: dict[tuple[int, int], dict[str, tuple[float, float]]] = {
     (500, 120): {"bigcam": (192.0, 0.11), "bigmrta": (464.0, 0.90), "capam": (35.6, 0.03),
                  "feasrnd": (0.014, 1.9e-5)},
 }
+# The paper's BiG-CAM ran on the reduced ("nearest") bigraph at every size it timed.
+for _row in PAPER_TABLE_I.values():
+    _row["bigcam-nearest"] = _row["bigcam"]
 
 DASH = "—"
 
