@@ -54,3 +54,19 @@ def test_states_are_seeded_and_counted():
 
     assert snapshot(40, 0) == snapshot(40, 0) != snapshot(40, 1)
     assert len(snapshot(150, 0)) == 150  # spans several episodes
+
+
+def test_find_checkpoints_orders_a_run_folder_by_steps(tmp_path):
+    from mrta.analysis.sinkhorn import find_checkpoints
+
+    (tmp_path / "checkpoints").mkdir()
+    for name in ("step-0000100000.pt", "step-0000016384.pt", "step-0000050000.pt"):
+        (tmp_path / "checkpoints" / name).write_bytes(b"not a checkpoint")
+    (tmp_path / "model.pt").write_bytes(b"the last step again")
+    found = [p.name for p in find_checkpoints(tmp_path)]
+    assert found == ["step-0000016384.pt", "step-0000050000.pt", "step-0000100000.pt"]
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="holds no"):
+        find_checkpoints(tmp_path / "empty")
+    with pytest.raises(ValueError, match="not a folder"):
+        find_checkpoints(tmp_path / "missing")

@@ -155,11 +155,14 @@ def checkpoint_steps(path: Path) -> int:
 
 
 def find_checkpoints(folder: str | os.PathLike[str]) -> list[Path]:
-    """The ``*.pt`` files of a folder (or its ``checkpoints/`` subfolder), by training steps."""
+    """The ``*.pt`` files of a folder (its ``checkpoints/`` subfolder if it has one), ordered
+    by training steps."""
     folder = Path(folder)
     if not folder.is_dir():
         raise ValueError(f"{folder}: not a folder of checkpoints")
-    files = sorted(folder.glob("*.pt")) or sorted((folder / "checkpoints").glob("*.pt"))
+    # A training run's folder: its checkpoints/ (model.pt there repeats the last step).
+    sub = folder / "checkpoints"
+    files = sorted(sub.glob("*.pt")) if sub.is_dir() else sorted(folder.glob("*.pt"))
     if not files:
         raise ValueError(f"{folder}: holds no *.pt checkpoint")
     return sorted(files, key=checkpoint_steps)
