@@ -14,7 +14,6 @@ turns green when its last delivery lands and red when its deadline passes unserv
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -27,7 +26,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.lines import Line2D
 
-from mrta.files import atomic_write
+from mrta.files import atomic_path, atomic_write
 from mrta.scenario import Scenario
 from mrta.simulate import load_trace, parse_trace
 
@@ -223,21 +222,9 @@ def animate_routes(trace: Mapping[str, Any] | str | os.PathLike[str],
 
     animation = FuncAnimation(fig, draw, frames=frames, blit=False)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".gif", dir=path.parent)
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
     try:
-        os.chmod(tmp, 0o666 & ~umask)
-        animation.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+        with atomic_path(path, suffix=".gif") as tmp:
+            animation.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi)
     finally:
         plt.close(fig)
     return path

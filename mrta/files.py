@@ -9,7 +9,8 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, IO
 
@@ -23,18 +24,16 @@ def _umask() -> int:
     return mask
 
 
-def atomic_write(path: str | os.PathLike[str], write: Callable[[IO[Any]], None], *,
-                 binary: bool = False) -> Path:
-    """Call ``write(file)`` on a temporary file beside ``path``, then rename it onto ``path``."""
+@contextmanager
+def atomic_path(path: str | os.PathLike[str], suffix: str = ".tmp") -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success it is renamed onto ``path``
+    (with the usual file mode), on any error it is removed."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"encoding": "utf-8"})) \
-                as handle:
-            write(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
+        yield Path(tmp)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual file mode
         os.replace(tmp, path)
     except BaseException:
@@ -43,7 +42,18 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[IO[Any]], None],
         except FileNotFoundError:
             pass
         raise
-    return path
+
+
+def atomic_write(path: str | os.PathLike[str], write: Callable[[IO[Any]], None], *,
+                 binary: bool = False) -> Path:
+    """Call ``write(file)`` on a temporary file beside ``path``, then rename it onto ``path``."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb" if binary else "w", **({} if binary else {"encoding": "utf-8"})) \
+                as handle:
+            write(handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+    return Path(path)
 
 
 def write_json(path: str | os.PathLike[str], data: Any, *, indent: int | None = None) -> Path:
