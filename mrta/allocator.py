@@ -16,6 +16,17 @@ from mrta.interfaces import DEPOT, IncentiveModel, Matcher, Policy
 from mrta.scenario import Scenario
 from mrta.simulate import Episode, run_episode
 
+#: The feasible block (robots and tasks with a feasible edge) is gathered and matched on its
+#: own when the bigraph has at least _BLOCK_MIN_PAIRS robot-task pairs and the block holds less
+#: than 1/_BLOCK_FRACTION of them; otherwise gathering costs more than it saves and the whole
+#: masked matrix goes to the matcher (measured: docs/performance.md).
+_BLOCK_MIN_PAIRS = 5000
+_BLOCK_FRACTION = 4
+
+
+#: The bit pattern of +inf as a float64 (see Allocator._check_weights).
+_INF_BITS = int(np.array(np.inf).view(np.uint64))
+
 
 class PluginError(ValueError):
     """A plugin returned something the rules do not allow (names the plugin and decision)."""
@@ -47,6 +58,7 @@ class Allocator(Policy):
         self.incentive: IncentiveModel | None = None
         self.matcher: Matcher | None = None
         self.policy: Policy | None = None
+        self._mask_buf: np.ndarray | None = None  # reused by _mask_all
         given = [x for x in (name, incentive, policy) if x is not None]
         if len(given) != 1:
             raise ValueError("Allocator: give exactly one of a name, incentive= or policy=")
@@ -110,12 +122,61 @@ class Allocator(Policy):
         if self.policy is not None:
             action = self.policy.decide(state, robot)
         else:
-            assignment = self.matcher.match(self.weights(state))  # type: ignore[union-attr]
-            task = int(assignment[robot])
-            action = DEPOT if task < 0 else task + 1
+            action = self._matched_action(state, robot)
         if self.check:
             self._check_action(state, robot, action)
         return int(action)
+
+    def _matched_action(self, state: Any, robot: int) -> int:
+        """Match the bigraph restricted to the robots and tasks that have a feasible edge.
+
+        Rows and columns without a feasible edge carry no edge after masking, so leaving them
+        out changes no maximum-weight matching; for the hungarian matcher the matrix handed to
+        scipy is exactly the same (it drops edge-less rows and columns itself). This avoids
+        masking and scanning the full (N_R, N_T) matrix when few tasks remain open.
+        """
+        weights = np.asarray(self.incentive.weights(state))  # type: ignore[union-attr]
+        if self.check:
+            self._check_weights(state, weights)
+        feasible = state.feasible
+        rows = cols = None
+        if feasible.size >= _BLOCK_MIN_PAIRS:
+            row_any = feasible.any(axis=1)
+            if not row_any[robot]:
+                return DEPOT  # no edge: nothing to match it to
+            rows, cols = row_any.nonzero()[0], feasible.any(axis=0).nonzero()[0]
+            if rows.size * cols.size * _BLOCK_FRACTION >= feasible.size:
+                rows = cols = None  # a large block: gathering it costs more than it saves
+        if rows is None:  # a small bigraph or a large block: mask the whole matrix in place
+            block = self._mask_all(weights, feasible)
+        else:
+            where = np.ix_(rows, cols)
+            block = self._mask_all(weights[where], feasible[where], reuse=False)
+        row = robot if rows is None else int(np.searchsorted(rows, robot))
+        task = int(self.matcher.match(block)[row])  # type: ignore[union-attr]
+        if task < 0:
+            return DEPOT
+        if task >= block.shape[1]:
+            raise PluginError(f"matcher {getattr(self.matcher, 'name', '')!r}, decision of "
+                              f"{self._where(state)}: column {task} is outside the "
+                              f"{block.shape} bigraph")
+        return (task if cols is None else int(cols[task])) + 1
+
+    def _mask_all(self, weights: np.ndarray, feasible: np.ndarray, *,
+                  reuse: bool = True) -> np.ndarray:
+        """``np.where(feasible, weights, 0.0)``, into a reused buffer (or, with ``reuse``
+        False, into ``weights`` itself, a copy the caller owns).
+
+        Checked float64 weights are finite and >= 0, so multiplying by the mask gives the same
+        numbers without allocating a new (N_R, N_T) array at every decision.
+        """
+        if not (self.check and weights.dtype == np.float64):
+            return np.where(feasible, weights, 0.0)
+        if not reuse:
+            return np.multiply(weights, feasible, out=weights)
+        if self._mask_buf is None or self._mask_buf.shape != weights.shape:
+            self._mask_buf = np.empty(weights.shape)
+        return np.multiply(weights, feasible, out=self._mask_buf)
 
     def run(self, scenario: Scenario, seed: int | None = None) -> Episode:
         """Play one episode of ``scenario`` (seeded with ``seed``, default ``self.seed``)."""
@@ -134,6 +195,18 @@ class Allocator(Policy):
         if not np.issubdtype(weights.dtype, np.number):
             raise PluginError(f"{plugin}, decision of {self._where(state)}: weights of dtype "
                               f"{weights.dtype} are not numbers")
+        # Fast paths proving "finite and >= 0" in one or two passes; anything else falls
+        # through to the exact checks below, which name the first bad entry.
+        if weights.size == 0:
+            return
+        if weights.dtype == np.float64:
+            # Read as unsigned integers, the doubles that are finite and >= +0.0 are exactly
+            # those below the bit pattern of +inf: negatives (and -0.0, which the exact checks
+            # accept) have the sign bit set, NaN and infinities an all-ones exponent.
+            if weights.view(np.uint64).max() < _INF_BITS:
+                return
+        elif weights.dtype.kind in "fiu" and weights.min() >= 0 and weights.max() < np.inf:
+            return  # a NaN fails min >= 0
         if not np.isfinite(weights).all():
             r, i = np.argwhere(~np.isfinite(weights))[0]
             raise PluginError(f"{plugin}, decision of {self._where(state)}: weight "

@@ -16,7 +16,9 @@ Feasibility (robot ``r`` deciding at its arrival time ``t_r`` at node ``p``, tas
 
 The mask depends only on each robot's own arrival state and the tasks' unreserved demand, never
 on the clock, so it is kept up to date incrementally: after a decision only the deciding
-robot's row (and, when a task becomes fully reserved, that task's column) changes.
+robot's row (and, when a task becomes fully reserved, that task's column) changes. Every such
+change is stamped (``State.version``, ``State.changed_since``) so that incentives can update
+their own per-edge buffers incrementally too (see ``mrta_plugins.bigmrta``).
 """
 
 from __future__ import annotations
@@ -56,6 +58,8 @@ class State:
         arrival: (N_R, N_T) time robot r would reach task i if it went there next, s.
         range_margin: (N_R, N_T) range r would have left at the depot after serving i next, km.
         feasible: (N_R, N_T) bool feasibility mask (see the module docstring).
+        version: a counter that grows whenever a row or column of ``arrival``,
+            ``range_margin`` or ``feasible`` changes (see ``changed_since``).
     """
 
     def __init__(self, scenario: Scenario) -> None:
@@ -83,6 +87,12 @@ class State:
         self._arrival = np.empty((n_r, n_t), dtype=np.float64)
         self._margin = np.empty((n_r, n_t), dtype=np.float64)
         self._feasible = np.zeros((n_r, n_t), dtype=bool)
+        # Change stamps: the version at which each robot row / task column last changed.
+        self._version = 0
+        self._row_version = np.zeros(n_r, dtype=np.int64)
+        self._col_version = np.zeros(n_t, dtype=np.int64)
+        # The next decision time of each robot, +inf once retired (what next_robot scans).
+        self._queue_time = np.zeros(n_r, dtype=np.float64)
         self.robot_node = _readonly(self._node)
         self.robot_xy = _readonly(self._xy)
         self.robot_range = _readonly(self._range)
@@ -123,6 +133,21 @@ class State:
         """True once every robot has retired."""
         return bool(self._retired.all())
 
+    @property
+    def version(self) -> int:
+        """The change counter: grows whenever a row or column of the per-edge arrays changes."""
+        return self._version
+
+    def changed_since(self, version: int) -> tuple[np.ndarray, np.ndarray]:
+        """(robots, tasks) whose row / column of ``arrival``, ``range_margin`` or ``feasible``
+        changed after ``version`` (an earlier value of ``self.version``); sorted int arrays.
+
+        A task's column changes as a whole only when it becomes fully reserved (its column of
+        ``feasible`` turns False); every other change is a robot's row.
+        """
+        return ((self._row_version > version).nonzero()[0],
+                (self._col_version > version).nonzero()[0])
+
     def completed(self) -> np.ndarray:
         """(N_T,) bool: tasks whose whole demand has been delivered (so far)."""
         return self._delivered >= self.scenario.demand
@@ -134,6 +159,8 @@ class State:
     # ---- the one place feasibility is computed -----------------------------------------
     def _update_row(self, r: int) -> None:
         """Recompute robot r's arrival times, range margins and feasibility row."""
+        self._version += 1
+        self._row_version[r] = self._version
         node = self._node[r]
         np.add(self._next_time[r], self._travel_time[node, 1:], out=self._arrival[r])
         np.subtract(self._range[r], self.dist[node, 1:], out=self._margin[r])
@@ -162,13 +189,12 @@ class CollectiveTransport(Problem):
     def next_robot(self, state: State) -> int | None:
         """Land the next arriving robot's delivery; retire it if it can do nothing more."""
         while True:
-            active = ~state._retired
-            if not active.any():
+            r = int(np.argmin(state._queue_time))  # ties: lowest index
+            time = float(state._queue_time[r])
+            if time == np.inf:  # every robot has retired
                 state.robot = -1
                 return None
-            times = np.where(active, state._next_time, np.inf)
-            r = int(np.argmin(times))  # ties: lowest index
-            state.time = float(times[r])
+            state.time = time
             target = state._target[r]
             if target >= 0:
                 state._delivered[target] += state._load[r]
@@ -210,12 +236,13 @@ class CollectiveTransport(Problem):
         delivered = 0
         if action == DEPOT:
             if node == DEPOT:
-                others = ~state._retired & (state._next_time > t)
-                others[robot] = False
-                if not others.any():
+                # Wait for the next later decision of another robot (retired ones are at +inf;
+                # the deciding robot itself is at t).
+                queue = state._queue_time
+                arrival = float(np.min(queue, where=queue > t, initial=np.inf))
+                if arrival == np.inf:
                     self._retire(state, robot)
                     return None, 0.0
-                arrival = float(state._next_time[others].min())
             else:
                 arrival = t + float(state._travel_time[node, DEPOT])
             state._range[robot] = state.scenario.range
@@ -234,10 +261,13 @@ class CollectiveTransport(Problem):
             arrival = float(state._arrival[robot, task])
             if state._unreserved[task] == 0:
                 state._feasible[:, task] = False
+                state._version += 1
+                state._col_version[task] = state._version
                 reward = 1.0 / state.n_tasks
         state._node[robot] = action
         state._xy[robot] = state.node_xy[action]
         state._next_time[robot] = arrival
+        state._queue_time[robot] = arrival
         state._update_row(robot)
         record = {"time": t, "robot": robot, "action": action, "delivered": delivered,
                   "arrival": arrival}
@@ -263,7 +293,10 @@ class CollectiveTransport(Problem):
     @staticmethod
     def _retire(state: State, robot: int) -> None:
         state._retired[robot] = True
+        state._queue_time[robot] = np.inf
         state._feasible[robot] = False
+        state._version += 1
+        state._row_version[robot] = state._version
 
 
 @hookimpl

@@ -1,14 +1,25 @@
-"""BiG-MRTA: the expert incentive of SPEC section 2, vectorised.
+"""BiG-MRTA: the expert incentive of SPEC section 2, vectorised and incremental.
 
     omega_ri = max(0, l_r) * exp(-t_i^r / alpha)  on feasible edges, else 0 (no edge)
     l_r = Delta_r - (d_ri + d_i0),  alpha = 550 s,
     t_i^r = absolute time robot r reaches task i going there next (from its destination).
 
 Matched by the hungarian matcher, this is the BiG-MRTA allocator: ``Allocator("bigmrta")``.
+
+The weights depend on the state only through ``arrival``, ``range_margin`` and ``feasible``,
+and between two decisions of an episode only the deciding robot's row (and a task's column,
+once fully reserved) of those changes. So the incentive keeps its weight matrix from one call
+to the next and recomputes only what the state reports as changed (``State.changed_since``);
+any other state (a new episode, a copy, a state without change stamps) is computed in full,
+and so are small bigraphs (under ``INCREMENTAL_MIN_PAIRS`` robot-task pairs), where the
+bookkeeping costs more than it saves (docs/performance.md). Each entry is computed by the same
+element-wise operations either way, so the result is bit-identical to a full recomputation
+(tests/test_speed_invariants.py checks this).
 """
 
 from __future__ import annotations
 
+import weakref
 from typing import Any
 
 import numpy as np
@@ -16,12 +27,19 @@ import numpy as np
 from mrta.hookspecs import hookimpl
 from mrta.interfaces import IncentiveModel
 
+#: Bigraphs with fewer robot-task pairs are recomputed in full at every call (measured: at
+#: 100/24 a full recomputation is ~2 us per decision cheaper, at 250/30 ~12 us dearer).
+INCREMENTAL_MIN_PAIRS = 5000
+
 
 class ExpertIncentive(IncentiveModel):
     """The BiG-MRTA expert incentive.
 
     Args:
         alpha: time constant of the exponential decay, s (paper: 550).
+
+    ``weights`` returns the incentive's own (N_R, N_T) buffer as a read-only array: it is
+    overwritten by the next call, so copy it to keep it.
     """
 
     name = "bigmrta"
@@ -33,23 +51,53 @@ class ExpertIncentive(IncentiveModel):
         self.alpha = alpha
         self._buf: np.ndarray | None = None
         self._margin: np.ndarray | None = None
+        self._view: np.ndarray | None = None  # the read-only view of _buf handed out
+        # What the buffer holds: the weights of _state (weakly held) at _version, for _alpha.
+        self._state: weakref.ref[Any] | None = None
+        self._version = -1
+        self._alpha = alpha
 
     def __repr__(self) -> str:
         return f"ExpertIncentive(alpha={self.alpha})"
 
     def weights(self, state: Any) -> np.ndarray:
-        """(N_R, N_T) expert weights; 0 on infeasible edges (preallocated buffers)."""
+        """(N_R, N_T) expert weights; 0 on infeasible edges (preallocated, incremental)."""
         shape = state.feasible.shape
         if self._buf is None or self._buf.shape != shape:
-            self._buf = np.empty(shape)
-            self._margin = np.empty(shape)
-        out, margin = self._buf, self._margin
-        np.multiply(state.arrival, -1.0 / self.alpha, out=out)
+            self._buf, self._margin = np.empty(shape), np.empty(shape)
+            self._view = self._buf.view()
+            self._view.flags.writeable = False
+            self._state = None
+        if self._buf.size < INCREMENTAL_MIN_PAIRS:
+            self._fill(state, slice(None))
+            return self._view
+        version = getattr(state, "version", None)
+        if (version is not None and self._state is not None and self._state() is state
+                and self._alpha == self.alpha and version >= self._version):
+            if version != self._version:
+                rows, cols = state.changed_since(self._version)
+                for r in rows.tolist():
+                    self._fill(state, r)
+                if cols.size:  # a column changes alone only when its task is fully reserved
+                    self._buf[:, cols] = 0.0
+        else:
+            self._fill(state, slice(None))
+            self._alpha = self.alpha
+            try:
+                self._state = weakref.ref(state)
+            except TypeError:  # an object that cannot be weakly referenced: never cached
+                self._state = None
+        self._version = -1 if version is None else version
+        return self._view
+
+    def _fill(self, state: Any, rows: int | slice) -> None:
+        """Compute the weights of ``rows`` (one robot, or all) into the buffer."""
+        out, margin = self._buf[rows], self._margin[rows]
+        np.multiply(state.arrival[rows], -1.0 / self.alpha, out=out)
         np.exp(out, out=out)
-        np.maximum(state.range_margin, 0.0, out=margin)
+        np.maximum(state.range_margin[rows], 0.0, out=margin)
         out *= margin
-        out *= state.feasible
-        return out
+        out *= state.feasible[rows]
 
 
 @hookimpl

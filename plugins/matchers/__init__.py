@@ -31,11 +31,14 @@ class HungarianMatcher(Matcher):
         weights = np.asarray(weights, dtype=np.float64)
         assignment = np.full(weights.shape[0], -1, dtype=np.int64)
         edges = weights > 0
-        rows = np.flatnonzero(edges.any(axis=1))
+        rows = edges.any(axis=1).nonzero()[0]
         if rows.size == 0:
             return assignment
-        cols = np.flatnonzero(edges[rows].any(axis=0))
-        sub = weights[np.ix_(rows, cols)]
+        cols = edges.any(axis=0).nonzero()[0]  # a column's edges are all in those rows
+        if rows.size == weights.shape[0] and cols.size == weights.shape[1]:
+            sub = weights  # every row and column has an edge: nothing to drop
+        else:
+            sub = weights[np.ix_(rows, cols)]
         r, c = linear_sum_assignment(sub, maximize=True)
         keep = sub[r, c] > 0
         assignment[rows[r[keep]]] = cols[c[keep]]
