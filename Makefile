@@ -12,7 +12,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	# The CPU build of torch first, so that nothing ever pulls in a multi-GB CUDA build.
 	$(PIP) install --quiet torch==2.13.0
-	$(PIP) install --quiet -e '.[rl,ot,test]'
+	$(PIP) install --quiet -e '.[rl,ot,ray,test]'
 	touch $@
 
 setup: $(VENV)/.installed
