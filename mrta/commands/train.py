@@ -16,32 +16,14 @@ from pathlib import Path
 from mrta.commands._options import (
     add_generator_options,
     generator_kwargs,
+    nonnegative_float,
     nonnegative_int,
     positive_float,
     positive_int,
+    probability,
 )
 
 MODELS = ("capam", "bigcam")
-
-
-def _probability(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"{value} must be in [0, 1]")
-    return value
-
-
-def _nonnegative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value >= 0.0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"{value} must be a finite number >= 0")
-    return value
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -73,10 +55,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--epochs", type=positive_int, default=10,
                    help="PPO epochs per update (10)")
     g.add_argument("--lr", type=positive_float, default=1e-4, help="Adam learning rate (1e-4)")
-    g.add_argument("--gamma", type=_probability, default=1.0, help="discount (1.0)")
-    g.add_argument("--gae-lambda", type=_probability, default=0.95, help="GAE lambda (0.95)")
+    g.add_argument("--gamma", type=probability, default=1.0, help="discount (1.0)")
+    g.add_argument("--gae-lambda", type=probability, default=0.95, help="GAE lambda (0.95)")
     g.add_argument("--clip-range", type=positive_float, default=0.2, help="PPO clip (0.2)")
-    g.add_argument("--ent-coef", type=_nonnegative_float, default=0.0,
+    g.add_argument("--ent-coef", type=nonnegative_float, default=0.0,
                    help="entropy bonus (0)")
     g.add_argument("--vf-coef", type=positive_float, default=0.5, help="value loss weight (0.5)")
     g.add_argument("--max-grad-norm", type=positive_float, default=0.5,
@@ -94,7 +76,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--exploration", choices=("sample", "epsilon"), default="sample",
                    help="sample every feasible weight (default, exact log-probability) or the "
                    "paper's epsilon-greedy")
-    b.add_argument("--epsilon", type=_probability, default=0.2,
+    b.add_argument("--epsilon", type=probability, default=0.2,
                    help="epsilon of --exploration epsilon (0.2)")
     b.add_argument("--greedy", choices=("mean", "median"), default="mean",
                    help="deterministic weights: the LogNormal mean (default) or median")
