@@ -11,10 +11,12 @@ constructs with its defaults; the others are skipped with the reason) and each s
 * the paper's figures beside them and the ratios ours / paper (total, and mean per decision).
 
 A "simulator alone" row gives the decisions per second of the simulator with a trivial policy
-(first feasible task) at 50/6. ``--compare-matchers`` also replays the bigraphs of one BiG-MRTA
+(first feasible task) at 50/6. ``--matchers hungarian scipy dynamic`` runs every incentive
+allocator once per matcher (rows ``bigmrta``, ``bigmrta+scipy``, ``bigmrta+dynamic``): the
+whole-episode measurement behind the default matcher's rule. ``--compare-matchers`` also replays the bigraphs of one BiG-MRTA
 episode per size through scipy's dense ``linear_sum_assignment``, scipy's sparse
-``min_weight_full_bipartite_matching`` and, if installed, ``lap.lapjv`` (the measurement behind
-the choice of matcher, docs/performance.md).
+``min_weight_full_bipartite_matching`` and, if installed, ``lap.lapjv``, each solving every
+bigraph from scratch (docs/performance.md).
 
 Run from the repository root::
 
@@ -45,9 +47,9 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 import numpy as np
 
 from mrta import Allocator, generate_scenario, plugins
+from mrta.bench.report import PAPER_TABLE_I
 from mrta.files import atomic_write
 from mrta.interfaces import DEPOT, Policy
-from mrta.bench.report import PAPER_TABLE_I
 from mrta.simulate import run_episode
 
 #: The paper's computing times (SPEC section 3): (N_T, N_R) -> allocator -> (total per
@@ -58,6 +60,7 @@ EXTRA_SIZES = ((1000, 240), (2000, 480))
 #: Sizes above this many robot-task pairs play ``--large-scenarios`` episodes (long ones).
 LARGE_PAIRS = 500 * 120
 SIM_SIZE = (50, 6)
+DEFAULT_MATCHER = "hungarian"
 
 
 class FirstFeasible(Policy):
@@ -91,7 +94,8 @@ class Row:
         """The row's figures (times in s) and the paper's, with the ratios ours / paper."""
         t = self.all_times
         totals = [float(x.sum()) for x in self.times]
-        paper = PAPER.get((self.n_tasks, self.n_robots), {}).get(self.allocator)
+        base = self.allocator.split("+")[0]  # "bigmrta+scipy": the paper's bigmrta figures
+        paper = PAPER.get((self.n_tasks, self.n_robots), {}).get(base)
         out = {
             "allocator": self.allocator, "n_tasks": self.n_tasks, "n_robots": self.n_robots,
             "episodes": self.episodes, "calls_per_episode": float(np.mean(self.calls)),
@@ -138,20 +142,40 @@ def parse_size(text: str) -> tuple[int, int]:
     return n_t, n_r
 
 
-def installed_allocators(names: Sequence[str] | None) -> tuple[dict[str, Allocator],
-                                                                dict[str, str]]:
-    """The allocators that construct with their defaults, and why the others were skipped."""
+def installed_allocators(names: Sequence[str] | None, matchers: Sequence[str] | None = None
+                         ) -> tuple[dict[str, Allocator], dict[str, str]]:
+    """The allocators that construct with their defaults, and why the others were skipped.
+
+    With ``matchers``, every incentive allocator comes once per matcher, labelled
+    ``name+matcher`` (just ``name`` for the default, hungarian); direct policies come once.
+    """
     reg = plugins.registry()
     known = sorted(set(reg.entries["incentive"]) | set(reg.entries["policy"]))
     chosen = list(names) if names else known
     made: dict[str, Allocator] = {}
     skipped: dict[str, str] = {}
     for name in chosen:
-        try:
-            made[name] = Allocator(name)
-        except Exception as exc:  # noqa: BLE001 - any plugin failure is a skip with a note
-            skipped[name] = f"{type(exc).__name__}: {exc}".splitlines()[0][:160]
+        variants = [DEFAULT_MATCHER]
+        if matchers and name in reg.entries["incentive"]:
+            variants = list(matchers)
+        for matcher in variants:
+            label = name if matcher == DEFAULT_MATCHER else f"{name}+{matcher}"
+            try:
+                made[label] = Allocator(name, matcher=matcher) if name in \
+                    reg.entries["incentive"] else Allocator(name)
+                made[label].name = label
+            except Exception as exc:  # noqa: BLE001 - any plugin failure is a skip with a note
+                skipped[label] = f"{type(exc).__name__}: {exc}".splitlines()[0][:160]
     return made, skipped
+
+
+def warm_up(allocator: Allocator) -> None:
+    """Pay the one-time costs before timing: imports, and the matcher's compiled code (the
+    dynamic matcher loads numba's cached machine code, ~1 s once per process)."""
+    play(allocator, 20, 3, [0])
+    if allocator.matcher is not None:
+        allocator.matcher.match(np.random.default_rng(0).random((60, 250)))
+        allocator.matcher.reset()
 
 
 def play(allocator: Allocator, n_t: int, n_r: int, seeds: Sequence[int]) -> Row:
@@ -229,7 +253,7 @@ def _lapjv(w: np.ndarray) -> float:
 
 def compare_matchers(sizes: Sequence[tuple[int, int]], every: int) -> list[dict[str, Any]]:
     """Time each matcher on the same recorded bigraphs; the totals must agree."""
-    solvers = {"scipy dense (hungarian)": _dense, "scipy sparse": _sparse}
+    solvers = {"scipy dense": _dense, "scipy sparse": _sparse}
     try:
         import lap  # noqa: F401
         solvers["lap.lapjv"] = _lapjv
@@ -409,6 +433,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="scenarios per size above 500/120 (default 1)")
     parser.add_argument("--allocators", nargs="+", default=None,
                         help="allocator names (default: every one installed that constructs)")
+    parser.add_argument("--matchers", nargs="+", default=None,
+                        help="run every incentive allocator once per matcher (e.g. hungarian "
+                        "scipy dynamic); rows are labelled name+matcher")
     parser.add_argument("--no-simulator", action="store_true",
                         help="leave out the 'simulator alone' row")
     parser.add_argument("--sim-episodes", type=int, default=50,
@@ -442,7 +469,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error(f"--merge: {exc}")
         return _report(stats, sim, {}, [], note, args.out)
 
-    allocators, skipped = installed_allocators(args.allocators)
+    allocators, skipped = installed_allocators(args.allocators, args.matchers)
     if "torch" in sys.modules:  # learned allocators: one thread, as the rest
         sys.modules["torch"].set_num_threads(1)
     for name, why in skipped.items():
@@ -451,7 +478,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     stats = []
     for name, allocator in allocators.items():
         try:
-            play(allocator, 20, 3, [0])  # warm-up: imports, first-call costs
+            warm_up(allocator)
         except Exception as exc:  # noqa: BLE001 - a plugin that cannot play is skipped
             skipped[name] = f"{type(exc).__name__}: {exc}".splitlines()[0][:160]
             print(f"skipping {name}: {skipped[name]}", file=sys.stderr)

@@ -103,6 +103,8 @@ class Allocator(Policy):
         """Reset the parts at the start of an episode."""
         part = self.policy if self.policy is not None else self.incentive
         part.reset(scenario, rng)  # type: ignore[union-attr]
+        if self.matcher is not None and hasattr(self.matcher, "reset"):
+            self.matcher.reset()
 
     def weights(self, state: Any) -> np.ndarray:
         """The incentive's bigraph weights for ``state``, infeasible edges removed (0).

@@ -72,6 +72,9 @@ class Matcher(ABC):
 
     name: str = ""
 
+    def reset(self) -> None:
+        """Called at the start of every episode: forget any state kept between calls."""
+
     @abstractmethod
     def match(self, weights: np.ndarray) -> np.ndarray:
         """A maximum-weight matching of the bigraph ``weights`` (N_R x N_T, 0 = no edge).
