@@ -143,8 +143,19 @@ def test_hungarian_uses_scipy_on_small_bigraphs_and_dynamic_on_large_ones():
     large = rng.random((50, 300))
     large[:20] = large[0]
     matcher = HungarianMatcher()
-    assert (matcher.match(large) == DynamicMatcher().match(large)).all()
-    assert matcher._dynamic._solver is not None and matcher._dynamic._solver.cold_calls == 1
+    first = matcher.match(large)  # nothing to warm-start from: scipy, identical rows in order
+    assert total(large, first) == pytest.approx(total(large, ScipyMatcher().match(large)))
+    assert (np.diff(first[:20][first[:20] >= 0]) > 0).all()
+    solver = matcher._dynamic._solver
+    assert (solver.skipped_calls, solver.cold_calls, solver.warm_calls) == (1, 0, 0)
+    for step in range(1, 4):  # one row changes per call: warm re-solves from the second on
+        large[rng.integers(50)] = rng.random(300)
+        got = matcher.match(large)
+        assert total(large, got) == pytest.approx(total(large, ScipyMatcher().match(large)))
+        assert (solver.cold_calls, solver.warm_calls) == (1, step - 1)
+    large = rng.random((50, 300))  # everything changed (a learned incentive): scipy again
+    matcher.match(large)
+    assert solver.skipped_calls == 2
     assert HungarianMatcher(dynamic_min_pairs=10**9)._dynamic._solver is None
     with pytest.raises(ValueError, match="dynamic_min_side"):
         HungarianMatcher(dynamic_min_side=-1)
@@ -160,3 +171,20 @@ def test_allocator_resets_the_warm_state_at_each_episode():
     allocator = Allocator("bigmrta", matcher=matcher)
     allocator.run(generate_scenario(100, 48, seed=3))
     assert allocator.run(scenario).to_trace() == first
+
+
+def test_hungarian_is_optimal_at_every_decision_of_an_episode():
+    """Every bigraph of a BiG-MRTA episode, warm re-solves included, matched at scipy's weight."""
+    matcher = HungarianMatcher(dynamic_min_pairs=0, dynamic_min_side=0)
+    inner, checked = matcher.match, []
+
+    def match(weights):
+        got = inner(weights)
+        checked.append(total(weights, got) - total(weights, ScipyMatcher().match(weights)))
+        return got
+
+    matcher.match = match
+    Allocator("bigmrta", matcher=matcher).run(generate_scenario(120, 48, seed=1))
+    solver = matcher._dynamic._solver
+    assert solver.warm_calls > 100
+    assert max(abs(x) for x in checked) < 1e-9

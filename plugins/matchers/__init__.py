@@ -12,10 +12,14 @@ exact; they differ in speed and in how they break ties between equally heavy mat
   instead of O(N_R^2 N_T). Among identical rows (robots with the same weights, e.g. waiting
   together at the depot) the matched columns go in ascending order to the rows in ascending
   order, whatever the history.
-* ``hungarian``: ``dynamic`` on bigraphs of at least ``DYNAMIC_MIN_PAIRS`` robot-task pairs with
-  at least ``DYNAMIC_MIN_SIDE`` rows and columns, ``scipy`` on the others: the rule was measured
-  on whole episodes (docs/performance.md). scipy's cost grows as rows^2 x columns and the
-  warm start's as rows x columns, so the warm start pays on large bigraphs with many robots.
+* ``hungarian``: on bigraphs of at least ``DYNAMIC_MIN_PAIRS`` robot-task pairs with at least
+  ``DYNAMIC_MIN_SIDE`` rows and columns, ``dynamic``'s warm re-solve when the bigraph changed
+  little since the previous call and scipy otherwise (both with the identical-rows order);
+  ``scipy`` on the smaller bigraphs. The rule was measured on whole episodes
+  (docs/performance.md): scipy's cost grows as rows^2 x columns and a warm re-solve's as
+  rows x columns, so it pays on large bigraphs with many robots that change by a row or a
+  column per decision (BiG-MRTA's); a learned incentive whose every weight moves at each
+  decision (BiG-CAM's) gets scipy.
 """
 
 from __future__ import annotations
@@ -70,7 +74,7 @@ class DynamicMatcher(Matcher):
     """The warm-started exact solver (numba); identical rows get their columns in order.
 
     Args:
-        max_changed_fraction: above this fraction of max(N_R, N_T) changed rows plus columns
+        max_changed_fraction: above this fraction of min(N_R, N_T) changed rows plus columns
             since the previous call, solve from scratch instead.
     """
 
@@ -92,13 +96,22 @@ class DynamicMatcher(Matcher):
             self._solver.reset()
 
     def match(self, weights: np.ndarray) -> np.ndarray:
+        assignment = self.match_warm(weights, cold=True)
+        assert assignment is not None
+        return assignment
+
+    def match_warm(self, weights: np.ndarray, *, cold: bool = False) -> np.ndarray | None:
+        """``match``, except that with ``cold`` False a bigraph that changed too much since
+        the previous call is not solved here: None (the caller solves it its own way)."""
         if self._solver is None:  # numba is imported (and compiles) only when first needed
             from mrta_plugins.matchers.incremental import IncrementalSolver
             self._solver = IncrementalSolver(self.max_changed_fraction)
         weights = np.ascontiguousarray(weights, dtype=np.float64)
         if weights.size == 0:
             return np.full(weights.shape[0], -1, dtype=np.int64)
-        assignment = self._solver.match(weights)
+        assignment = self._solver.match(weights, cold=cold)
+        if assignment is None:
+            return None
         return _ascending_among_identical_rows(weights, assignment)
 
 
@@ -135,7 +148,11 @@ class HungarianMatcher(Matcher):
         weights = np.asarray(weights, dtype=np.float64)
         if (weights.size >= self.dynamic_min_pairs
                 and min(weights.shape) >= self.dynamic_min_side):
-            return self._dynamic.match(weights)
+            assignment = self._dynamic.match_warm(weights)
+            if assignment is None:  # changed too much since the last call: scipy's turn
+                assignment = _ascending_among_identical_rows(weights,
+                                                             self._scipy.match(weights))
+            return assignment
         return self._scipy.match(weights)
 
 

@@ -149,49 +149,67 @@ class IncrementalSolver:
     """The warm state of an exact maximum-weight matching of (N_R, N_T) weights >= 0.
 
     ``match(weights)`` returns, per row, its matched column or -1 (no positive-weight edge).
-    A call with the same shape as the previous one re-solves only what changed; any other
-    call (new shape, or more than ``max_changed`` changed rows plus columns) solves cold.
+    A call whose bigraph differs from the previous call's in at most ``max_changed_fraction``
+    x min(N_R, N_T) rows plus columns re-solves only those; any other call (a new shape, or
+    larger changes) solves from scratch, or, with ``cold=False``, returns None and leaves the
+    solving to the caller: the next call that changes little then solves from scratch.
     """
 
     def __init__(self, max_changed_fraction: float = 0.25) -> None:
         self.max_changed_fraction = max_changed_fraction
-        self._w: np.ndarray | None = None
+        self._w: np.ndarray | None = None  # the previous call's bigraph
+        self._solved = False  # whether the assignment and duals below are optimal for _w
         self.warm_calls = 0
         self.cold_calls = 0
+        self.skipped_calls = 0
 
     def reset(self) -> None:
         """Forget the warm state (the next call solves cold)."""
         self._w = None
+        self._solved = False
 
-    def _allocate(self, shape: tuple[int, int]) -> None:
-        n = max(shape)
-        self._w = np.empty(shape)
-        self._u, self._v = np.zeros(n), np.zeros(n)
-        self._row4col = np.full(n, -1, dtype=np.int64)
-        self._col4row = np.full(n, -1, dtype=np.int64)
-        self._free = np.empty(n, dtype=np.int64)
-        self._dist, self._path = np.empty(n), np.empty(n, dtype=np.int64)
-        self._scanned_rows = np.empty(n, dtype=np.int64)
-        self._scanned_cols = np.empty(n, dtype=np.bool_)
+    def _remember(self, weights: np.ndarray) -> None:
+        """Keep a copy of ``weights`` (and buffers of its size) as the previous bigraph."""
+        if self._w is None or self._w.shape != weights.shape:
+            n = max(weights.shape)
+            self._w = np.empty(weights.shape)
+            self._u, self._v = np.zeros(n), np.zeros(n)
+            self._row4col = np.empty(n, dtype=np.int64)
+            self._col4row = np.empty(n, dtype=np.int64)
+            self._free = np.empty(n, dtype=np.int64)
+            self._dist, self._path = np.empty(n), np.empty(n, dtype=np.int64)
+            self._scanned_rows = np.empty(n, dtype=np.int64)
+            self._scanned_cols = np.empty(n, dtype=np.bool_)
+        np.copyto(self._w, weights)
 
     def _cold(self, weights: np.ndarray) -> None:
         """Solve from scratch: every row free, duals seeded by row minima."""
-        self._allocate(weights.shape)
-        np.copyto(self._w, weights)
+        self._remember(weights)
         n = self._u.shape[0]
+        self._row4col[:] = -1
+        self._col4row[:] = -1
         self._free[:] = np.arange(n)
         _seed_duals(self._w, self._u, self._v)
         _solve(self._w, self._u, self._v, self._row4col, self._col4row, self._free, n,
                self._dist, self._path, self._scanned_rows, self._scanned_cols)
+        self._solved = True
         self.cold_calls += 1
 
-    def match(self, weights: np.ndarray) -> np.ndarray:
-        """Per row, its matched column or -1; ``weights`` float64 (N_R, N_T), >= 0."""
+    def match(self, weights: np.ndarray, *, cold: bool = True) -> np.ndarray | None:
+        """Per row, its matched column or -1; ``weights`` float64 (N_R, N_T), >= 0.
+
+        With ``cold`` False, None when the bigraph changed too much to re-solve warm.
+        """
         found = None
         if self._w is not None and self._w.shape == weights.shape:
-            limit = max(1, int(self.max_changed_fraction * self._u.shape[0]))
+            limit = max(1, int(self.max_changed_fraction * min(weights.shape)))
             found = _changes(self._w, weights, limit)
-        if found is None:
+        if found is None and not cold:
+            self._remember(weights)
+            self._solved = False
+            self.skipped_calls += 1
+            return None
+        if found is None or not self._solved:
             self._cold(weights)
         elif found[0].size or found[1].size:
             self._warm(weights, *found)
