@@ -386,25 +386,31 @@ def read_csv(paths: Sequence[Path]) -> tuple[list[dict[str, Any]], dict[str, Any
 
 
 def write_plot(path: Path, stats: list[dict[str, Any]], note: str) -> None:
-    """Log-log per-decision time (median, and mean dotted) against N_T x N_R; paper hollow."""
+    """Log-log per-decision time (median, and mean dotted) against N_T x N_R; paper hollow.
+
+    A matcher variant (``bigmrta+scipy``) shares its allocator's colour, with triangles and a
+    dashed line, and no second copy of the paper's figures.
+    """
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7.5, 5))
+    fig, ax = plt.subplots(figsize=(9, 5.5))
     names = sorted({s["allocator"] for s in stats})
-    for k, name in enumerate(names):
-        color = f"C{k}"
+    bases = sorted({n.split("+")[0] for n in names})
+    for name in names:
+        base, variant = name.split("+")[0], "+" in name
+        color = f"C{bases.index(base)}"
         rows = sorted((s for s in stats if s["allocator"] == name),
                       key=lambda s: s["n_tasks"] * s["n_robots"])
         x = [s["n_tasks"] * s["n_robots"] for s in rows]
-        ax.plot(x, [s["median_decision_s"] for s in rows], "o-", color=color,
-                label=f"{name} (median)")
+        ax.plot(x, [s["median_decision_s"] for s in rows], "^--" if variant else "o-",
+                color=color, alpha=0.6 if variant else 1.0, label=f"{name} (median)")
         ax.plot(x, [s["mean_decision_s"] for s in rows], ":", color=color, alpha=0.7,
                 label=f"{name} (mean)")
         paper = [(x_, s["paper_decision_s"]) for x_, s in zip(x, rows)
                  if np.isfinite(s["paper_decision_s"])]
-        if paper:
+        if paper and not variant:
             ax.plot(*zip(*paper), "s--", color=color, markerfacecolor="none", alpha=0.6,
                     label=f"{name} (paper)")
     ax.set_xscale("log")
@@ -413,7 +419,7 @@ def write_plot(path: Path, stats: list[dict[str, Any]], note: str) -> None:
     ax.set_ylabel("time per decision (s)")
     ax.set_title(f"Per-decision time ({note})", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=120)

@@ -188,3 +188,11 @@ def test_hungarian_is_optimal_at_every_decision_of_an_episode():
     solver = matcher._dynamic._solver
     assert solver.warm_calls > 100
     assert max(abs(x) for x in checked) < 1e-9
+
+
+@pytest.mark.parametrize("size", [(50, 6), (100, 24), (250, 30)])
+def test_default_matcher_is_scipy_below_the_rule(size):
+    """At the sizes where the rule picks scipy, the default gives scipy's traces exactly."""
+    scenario = generate_scenario(*size, seed=0)
+    assert Allocator("bigmrta").run(scenario).to_trace() == \
+        Allocator("bigmrta", matcher="scipy").run(scenario).to_trace()
