@@ -16,7 +16,7 @@ solver implements too), written here with numba because it is a loop over column
 numpy cannot vectorise. Ties between equally short paths go to a free column, then to the
 lowest column index, so the result is deterministic given the sequence of inputs.
 
-Invariants kept between calls (``_Solver``), with reduced cost ``c[i, j] - u[i] - v[j]``:
+Invariants kept between calls (``IncrementalSolver``), with reduced cost ``c[i, j] - u[i] - v[j]``:
 every reduced cost is >= 0, and it is 0 on every assigned pair. Any matching with such duals
 is optimal, whatever path led to it.
 """
