@@ -103,8 +103,12 @@ class Allocator(Policy):
         """Reset the parts at the start of an episode."""
         part = self.policy if self.policy is not None else self.incentive
         part.reset(scenario, rng)  # type: ignore[union-attr]
-        if self.matcher is not None and hasattr(self.matcher, "reset"):
-            self.matcher.reset()
+        if self.matcher is not None:
+            prepare = getattr(self.matcher, "prepare", None)
+            if prepare is not None:
+                prepare(scenario.n_robots, scenario.n_tasks)
+            if hasattr(self.matcher, "reset"):
+                self.matcher.reset()
 
     def weights(self, state: Any) -> np.ndarray:
         """The incentive's bigraph weights for ``state``, infeasible edges removed (0).

@@ -73,7 +73,11 @@ class Matcher(ABC):
     name: str = ""
 
     def reset(self) -> None:
-        """Called at the start of every episode: forget any state kept between calls."""
+        """Called at the start of every episode: forget any state kept between calls.
+
+        A matcher may also define ``prepare(n_robots, n_tasks)``: called before ``reset`` with
+        the episode's size, for one-time work (loading compiled code) kept out of decisions.
+        """
 
     @abstractmethod
     def match(self, weights: np.ndarray) -> np.ndarray:

@@ -196,3 +196,22 @@ def test_default_matcher_is_scipy_below_the_rule(size):
     scenario = generate_scenario(*size, seed=0)
     assert Allocator("bigmrta").run(scenario).to_trace() == \
         Allocator("bigmrta", matcher="scipy").run(scenario).to_trace()
+
+
+def test_allocator_prepares_the_matcher_with_the_episode_size():
+    calls = []
+
+    class Recording(ScipyMatcher):
+        def prepare(self, n_robots, n_tasks):
+            calls.append(("prepare", n_robots, n_tasks))
+
+        def reset(self):
+            calls.append(("reset",))
+
+    Allocator("bigmrta", matcher=Recording()).run(generate_scenario(20, 3, seed=0))
+    assert calls == [("prepare", 3, 20), ("reset",)]
+    small, large = HungarianMatcher(), HungarianMatcher()
+    small.prepare(6, 50)
+    large.prepare(60, 250)
+    assert small._dynamic._solver is None  # below the rule: nothing loaded
+    assert large._dynamic._solver is not None  # compiled code loaded before any decision

@@ -95,6 +95,13 @@ class DynamicMatcher(Matcher):
         if self._solver is not None:
             self._solver.reset()
 
+    def prepare(self, n_robots: int, n_tasks: int) -> None:
+        """Before an episode: load the compiled solver now, not during the first decision."""
+        if self._solver is None:
+            from mrta_plugins.matchers.incremental import IncrementalSolver, load
+            load()
+            self._solver = IncrementalSolver(self.max_changed_fraction)
+
     def match(self, weights: np.ndarray) -> np.ndarray:
         assignment = self.match_warm(weights, cold=True)
         assert assignment is not None
@@ -143,6 +150,13 @@ class HungarianMatcher(Matcher):
     def reset(self) -> None:
         """Forget the warm state of the dynamic solver."""
         self._dynamic.reset()
+
+    def prepare(self, n_robots: int, n_tasks: int) -> None:
+        """Before an episode: if its bigraph is large enough for the warm start, load the
+        compiled solver now (about 1 s, once per process) rather than in a decision."""
+        if (n_robots * n_tasks >= self.dynamic_min_pairs
+                and min(n_robots, n_tasks) >= self.dynamic_min_side):
+            self._dynamic.prepare(n_robots, n_tasks)
 
     def match(self, weights: np.ndarray) -> np.ndarray:
         weights = np.asarray(weights, dtype=np.float64)

@@ -277,3 +277,16 @@ def _changes(old: np.ndarray, new: np.ndarray, limit: int) -> tuple[np.ndarray, 
             diff[:, j] = False
             per_col[j] = 0
     return np.array(rows, dtype=np.int64), np.array(cols, dtype=np.int64)
+
+
+def load() -> None:
+    """Load (or, the first time ever, compile and cache) the solver's machine code now.
+
+    numba does it at the first call of each function, ~1 s per process (~2 s when it compiles);
+    calling this before an episode keeps that one-time cost out of the first decision's time.
+    """
+    solver = IncrementalSolver(max_changed_fraction=1.0)
+    weights = np.array([[1.0, 2.0, 0.5], [2.0, 1.0, 0.5]])
+    solver.match(weights)  # cold
+    weights[0, 2] = 3.0
+    solver.match(weights)  # warm: one changed row
