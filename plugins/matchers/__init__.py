@@ -98,9 +98,16 @@ class DynamicMatcher(Matcher):
     def prepare(self, n_robots: int, n_tasks: int) -> None:
         """Before an episode: load the compiled solver now, not during the first decision."""
         if self._solver is None:
-            from mrta_plugins.matchers.incremental import IncrementalSolver, load
+            from mrta_plugins.matchers.incremental import load
             load()
+            self._make_solver()
+
+    def _make_solver(self) -> Any:
+        """The solver, made at first need (numba is imported only then)."""
+        if self._solver is None:
+            from mrta_plugins.matchers.incremental import IncrementalSolver
             self._solver = IncrementalSolver(self.max_changed_fraction)
+        return self._solver
 
     def match(self, weights: np.ndarray) -> np.ndarray:
         assignment = self.match_warm(weights, cold=True)
@@ -110,13 +117,11 @@ class DynamicMatcher(Matcher):
     def match_warm(self, weights: np.ndarray, *, cold: bool = False) -> np.ndarray | None:
         """``match``, except that with ``cold`` False a bigraph that changed too much since
         the previous call is not solved here: None (the caller solves it its own way)."""
-        if self._solver is None:  # numba is imported (and compiles) only when first needed
-            from mrta_plugins.matchers.incremental import IncrementalSolver
-            self._solver = IncrementalSolver(self.max_changed_fraction)
+        solver = self._make_solver()
         weights = np.ascontiguousarray(weights, dtype=np.float64)
         if weights.size == 0:
             return np.full(weights.shape[0], -1, dtype=np.int64)
-        assignment = self._solver.match(weights, cold=cold)
+        assignment = solver.match(weights, cold=cold)
         if assignment is None:
             return None
         return _ascending_among_identical_rows(weights, assignment)
