@@ -13,8 +13,9 @@ constructs with its defaults; the others are skipped with the reason) and each s
 A "simulator alone" row gives the decisions per second of the simulator with a trivial policy
 (first feasible task) at 50/6. ``--matchers hungarian scipy dynamic`` runs every incentive
 allocator once per matcher (rows ``bigmrta``, ``bigmrta+scipy``, ``bigmrta+dynamic``): the
-whole-episode measurement behind the default matcher's rule. ``--compare-matchers`` also replays the bigraphs of one BiG-MRTA
-episode per size through scipy's dense ``linear_sum_assignment``, scipy's sparse
+whole-episode measurement behind the default matcher's rule. ``--compare-matchers`` also
+replays the bigraphs of one BiG-MRTA episode per size through scipy's dense
+``linear_sum_assignment``, scipy's sparse
 ``min_weight_full_bipartite_matching`` and, if installed, ``lap.lapjv``, each solving every
 bigraph from scratch (docs/performance.md).
 
