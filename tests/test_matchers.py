@@ -215,3 +215,20 @@ def test_allocator_prepares_the_matcher_with_the_episode_size():
     large.prepare(60, 250)
     assert small._dynamic._solver is None  # below the rule: nothing loaded
     assert large._dynamic._solver is not None  # compiled code loaded before any decision
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_every_matcher_refuses_non_finite_weights(bad):
+    for fill in ("one", "all"):
+        weights = np.random.default_rng(0).random((5, 8))
+        if fill == "one":
+            weights[2, 3] = bad
+        else:
+            weights[:] = bad
+        for name in ("hungarian", "scipy", "dynamic"):
+            with pytest.raises(ValueError):
+                create("matcher", name).match(weights)
+    with pytest.raises(ValueError, match="2-D"):
+        create("matcher", "dynamic").match(np.ones(4))
+    with pytest.raises(ValueError, match="2-D"):
+        create("matcher", "scipy").match(np.ones(4))

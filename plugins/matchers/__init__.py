@@ -53,7 +53,7 @@ class ScipyMatcher(Matcher):
         return "ScipyMatcher()"
 
     def match(self, weights: np.ndarray) -> np.ndarray:
-        weights = np.asarray(weights, dtype=np.float64)
+        weights = _checked(self.name, weights)
         assignment = np.full(weights.shape[0], -1, dtype=np.int64)
         edges = weights > 0
         rows = edges.any(axis=1).nonzero()[0]
@@ -118,7 +118,7 @@ class DynamicMatcher(Matcher):
         """``match``, except that with ``cold`` False a bigraph that changed too much since
         the previous call is not solved here: None (the caller solves it its own way)."""
         solver = self._make_solver()
-        weights = np.ascontiguousarray(weights, dtype=np.float64)
+        weights = np.ascontiguousarray(_checked(self.name, weights))
         if weights.size == 0:
             return np.full(weights.shape[0], -1, dtype=np.int64)
         assignment = solver.match(weights, cold=cold)
@@ -173,6 +173,17 @@ class HungarianMatcher(Matcher):
                                                              self._scipy.match(weights))
             return assignment
         return self._scipy.match(weights)
+
+
+def _checked(matcher: str, weights: np.ndarray) -> np.ndarray:
+    """``weights`` as a float64 (N_R, N_T) array; ValueError if not 2-D or not finite."""
+    weights = np.asarray(weights, dtype=np.float64)
+    if weights.ndim != 2:
+        raise ValueError(f"matcher {matcher!r}: weights must be a 2-D (N_R, N_T) array, got "
+                         f"shape {weights.shape}")
+    if not np.isfinite(weights).all():  # NaN or +-inf: no exact matching is defined
+        raise ValueError(f"matcher {matcher!r}: weights contain NaN or infinite values")
+    return weights
 
 
 def _ascending_among_identical_rows(weights: np.ndarray, assignment: np.ndarray) -> np.ndarray:

@@ -69,6 +69,8 @@ def _augment(w, u, v, row4col, col4row, start, dist, path, scanned_rows, scanned
             if d < best or (d == best and row4col[j] < 0 <= best_j and row4col[best_j] >= 0):
                 best = d
                 best_j = j
+        if best_j < 0:  # only NaN or +-inf left: never with finite weights (checked before)
+            raise ValueError("bigraph weights must be finite")
         min_val = best
         scanned_cols[best_j] = True
         if row4col[best_j] < 0:
