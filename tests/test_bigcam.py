@@ -10,11 +10,11 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from decision_states import random_states
 from mrta_plugins.bigcam.incentive import BiGCAMIncentive
 
 from mrta import (
     Allocator,
-    CollectiveTransport,
     generate_scenario,
     plugins,
 )
@@ -29,21 +29,6 @@ from mrta.rl.checkpoint import model_checkpoint, save_checkpoint
 from mrta.rl.envs import TrainingEnv
 
 torch.set_num_threads(1)
-
-
-def random_states(n_tasks: int, n_robots: int, count: int, seed: int):
-    """Decision states (with a choice) met by Feas-Rnd on seeded scenarios."""
-    problem, rng = CollectiveTransport(), np.random.default_rng(seed)
-    found = 0
-    while found < count:
-        state = problem.reset(generate_scenario(n_tasks, n_robots, seed=int(rng.integers(1e9))))
-        while (robot := problem.next_robot(state)) is not None and found < count:
-            feasible = np.flatnonzero(state.feasible[robot])
-            if feasible.size:
-                found += 1
-                yield state, robot
-            action = int(rng.choice(feasible)) + 1 if feasible.size else 0
-            problem.step(state, robot, action)
 
 
 def _permute(x: ModelInputs, tasks: torch.Tensor | None = None,

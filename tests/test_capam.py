@@ -9,9 +9,10 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from decision_states import random_states
 from mrta_plugins.capam.policy import CapAMPolicy
 
-from mrta import Allocator, CollectiveTransport, generate_scenario
+from mrta import Allocator, generate_scenario
 from mrta.nn.capam import CapAMNet
 from mrta.nn.inputs import ModelInputs, from_observation, from_state
 from mrta.rl.checkpoint import model_checkpoint, save_checkpoint
@@ -29,21 +30,6 @@ def net() -> CapAMNet:
 @pytest.fixture()
 def model_path(net: CapAMNet, tmp_path: Path) -> Path:
     return save_checkpoint(tmp_path / "capam.pt", model_checkpoint(net))
-
-
-def random_states(n_tasks: int, n_robots: int, count: int, seed: int):
-    """Decision states (with a choice) met by Feas-Rnd on seeded scenarios."""
-    problem, rng = CollectiveTransport(), np.random.default_rng(seed)
-    found = 0
-    while found < count:
-        state = problem.reset(generate_scenario(n_tasks, n_robots, seed=int(rng.integers(1e9))))
-        while (robot := problem.next_robot(state)) is not None and found < count:
-            feasible = np.flatnonzero(state.feasible[robot])
-            if feasible.size:
-                found += 1
-                yield state, robot
-            action = int(rng.choice(feasible)) + 1 if feasible.size else 0
-            problem.step(state, robot, action)
 
 
 @pytest.mark.parametrize("n_tasks,n_robots", [(5, 2), (50, 6), (120, 24)])
