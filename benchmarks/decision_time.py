@@ -98,8 +98,11 @@ class Row:
         base = self.allocator.split("+")[0]  # "bigmrta+scipy": the paper's bigmrta figures
         paper = PAPER.get((self.n_tasks, self.n_robots), {}).get(base)
         out = {
-            "allocator": self.allocator, "n_tasks": self.n_tasks, "n_robots": self.n_robots,
-            "episodes": self.episodes, "calls_per_episode": float(np.mean(self.calls)),
+            "allocator": self.allocator,
+            "n_tasks": self.n_tasks,
+            "n_robots": self.n_robots,
+            "episodes": self.episodes,
+            "calls_per_episode": float(np.mean(self.calls)),
             "median_decision_s": float(np.median(t)) if t.size else float("nan"),
             "mean_decision_s": float(t.mean()) if t.size else float("nan"),
             "p95_decision_s": float(np.percentile(t, 95)) if t.size else float("nan"),
@@ -124,7 +127,7 @@ def parse_sizes(items: Sequence[str]) -> list[tuple[int, int]]:
     """Sizes and groups (paper, extra, all) -> the sizes, in order, without repeats."""
     out: list[tuple[int, int]] = []
     for item in items:
-        for size in SIZE_GROUPS.get(item.lower(), None) or [parse_size(item)]:
+        for size in SIZE_GROUPS.get(item.lower()) or [parse_size(item)]:
             if size not in out:
                 out.append(size)
     return out
@@ -136,15 +139,15 @@ def parse_size(text: str) -> tuple[int, int]:
     try:
         n_t, n_r = (int(p) for p in parts)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"size {text!r}: expected N_T/N_R, e.g. 500/120") \
-            from None
+        raise argparse.ArgumentTypeError(f"size {text!r}: expected N_T/N_R, e.g. 500/120") from None
     if n_t < 1 or n_r < 1:
         raise argparse.ArgumentTypeError(f"size {text!r}: N_T and N_R must be >= 1")
     return n_t, n_r
 
 
-def installed_allocators(names: Sequence[str] | None, matchers: Sequence[str] | None = None
-                         ) -> tuple[dict[str, Allocator], dict[str, str]]:
+def installed_allocators(
+    names: Sequence[str] | None, matchers: Sequence[str] | None = None
+) -> tuple[dict[str, Allocator], dict[str, str]]:
     """The allocators that construct with their defaults, and why the others were skipped.
 
     With ``matchers``, every incentive allocator comes once per matcher, labelled
@@ -162,10 +165,13 @@ def installed_allocators(names: Sequence[str] | None, matchers: Sequence[str] | 
         for matcher in variants:
             label = name if matcher == DEFAULT_MATCHER else f"{name}+{matcher}"
             try:
-                made[label] = Allocator(name, matcher=matcher) if name in \
-                    reg.entries["incentive"] else Allocator(name)
+                made[label] = (
+                    Allocator(name, matcher=matcher)
+                    if name in reg.entries["incentive"]
+                    else Allocator(name)
+                )
                 made[label].name = label
-            except Exception as exc:  # noqa: BLE001 - any plugin failure is a skip with a note
+            except Exception as exc:
                 skipped[label] = f"{type(exc).__name__}: {exc}".splitlines()[0][:160]
     return made, skipped
 
@@ -198,9 +204,14 @@ def simulator_alone(episodes: int) -> dict[str, Any]:
         episode = run_episode(generate_scenario(*SIM_SIZE, seed), FirstFeasible(), seed)
         decisions += len(episode.decisions)
         wall += episode.wall_time
-    return {"n_tasks": SIM_SIZE[0], "n_robots": SIM_SIZE[1], "episodes": episodes,
-            "decisions": decisions, "decisions_per_s": decisions / wall,
-            "us_per_decision": wall / decisions * 1e6}
+    return {
+        "n_tasks": SIM_SIZE[0],
+        "n_robots": SIM_SIZE[1],
+        "episodes": episodes,
+        "decisions": decisions,
+        "decisions_per_s": decisions / wall,
+        "us_per_decision": wall / decisions * 1e6,
+    }
 
 
 # ---- matcher comparison (--compare-matchers) -------------------------------------------------
@@ -228,6 +239,7 @@ def record_bigraphs(n_t: int, n_r: int, seed: int, every: int) -> list[np.ndarra
 
 def _dense(w: np.ndarray) -> float:
     from scipy.optimize import linear_sum_assignment
+
     r, c = linear_sum_assignment(w, maximize=True)
     return float(w[r, c].sum())
 
@@ -236,6 +248,7 @@ def _sparse(w: np.ndarray) -> float:
     """Max weight = min cost full matching on the edges plus a private dummy column per row."""
     from scipy.sparse import csr_matrix, hstack, identity
     from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+
     big = 2.0 * float(w.max()) + 1.0
     edges = csr_matrix(w)
     edges.data = big - edges.data
@@ -247,6 +260,7 @@ def _sparse(w: np.ndarray) -> float:
 
 def _lapjv(w: np.ndarray) -> float:
     import lap  # optional: only timed when installed
+
     _, x, _ = lap.lapjv(-w, extend_cost=True)
     rows = np.flatnonzero(x >= 0)
     return float(w[rows, x[rows]].sum())
@@ -257,6 +271,7 @@ def compare_matchers(sizes: Sequence[tuple[int, int]], every: int) -> list[dict[
     solvers = {"scipy dense": _dense, "scipy sparse": _sparse}
     try:
         import lap  # noqa: F401
+
         solvers["lap.lapjv"] = _lapjv
     except ImportError:
         pass
@@ -266,17 +281,26 @@ def compare_matchers(sizes: Sequence[tuple[int, int]], every: int) -> list[dict[
         best = [_dense(w) for w in graphs]
         for name, solve in solvers.items():
             times, worst = [], 0.0
-            for w, ref in zip(graphs, best):
+            for w, ref in zip(graphs, best, strict=False):
                 t0 = time.perf_counter()
                 got = solve(w)
                 times.append(time.perf_counter() - t0)
                 worst = max(worst, abs(got - ref) / max(ref, 1e-300))
             t = np.asarray(times)
             density = np.mean([(w > 0).mean() for w in graphs])
-            out.append({"n_tasks": n_t, "n_robots": n_r, "matcher": name,
-                        "bigraphs": len(graphs), "mean_density": float(density),
-                        "median_s": float(np.median(t)), "mean_s": float(t.mean()),
-                        "total_s": float(t.sum()), "max_rel_gap": worst})
+            out.append(
+                {
+                    "n_tasks": n_t,
+                    "n_robots": n_r,
+                    "matcher": name,
+                    "bigraphs": len(graphs),
+                    "mean_density": float(density),
+                    "median_s": float(np.median(t)),
+                    "mean_s": float(t.mean()),
+                    "total_s": float(t.sum()),
+                    "max_rel_gap": worst,
+                }
+            )
     return out
 
 
@@ -289,45 +313,72 @@ def _ms(seconds: float) -> str:
 
 
 def _s(seconds: float) -> str:
-    return "-" if not np.isfinite(seconds) else f"{seconds:.4f}" if seconds < 1 else \
-        f"{seconds:.2f}"
+    return (
+        "-" if not np.isfinite(seconds) else f"{seconds:.4f}" if seconds < 1 else f"{seconds:.2f}"
+    )
 
 
 def _x(ratio: float) -> str:
     return "-" if not np.isfinite(ratio) else f"{ratio:.3g}"
 
 
-def markdown(stats: list[dict[str, Any]], sim: dict[str, Any] | None,
-             skipped: dict[str, str], matchers: list[dict[str, Any]], note: str) -> str:
+def markdown(
+    stats: list[dict[str, Any]],
+    sim: dict[str, Any] | None,
+    skipped: dict[str, str],
+    matchers: list[dict[str, Any]],
+    note: str,
+) -> str:
     """The results as markdown tables."""
-    lines = [f"Decision time ({note})", "",
-             ("| allocator | N_T | N_R | episodes | calls/episode | median/decision ms | "
-              "mean/decision ms | p95 ms | total/episode s | wall/episode s | "
-              "paper total s (per decision) | total ratio | per-decision ratio |"),
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"Decision time ({note})",
+        "",
+        (
+            "| allocator | N_T | N_R | episodes | calls/episode | median/decision ms | "
+            "mean/decision ms | p95 ms | total/episode s | wall/episode s | "
+            "paper total s (per decision) | total ratio | per-decision ratio |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for s in stats:
-        paper = (f"{s['paper_total_s']:g} ({s['paper_decision_s']:g})"
-                 if np.isfinite(s["paper_total_s"]) else "-")
+        paper = (
+            f"{s['paper_total_s']:g} ({s['paper_decision_s']:g})"
+            if np.isfinite(s["paper_total_s"])
+            else "-"
+        )
         lines.append(
             f"| {s['allocator']} | {s['n_tasks']} | {s['n_robots']} | {s['episodes']} | "
             f"{s['calls_per_episode']:.0f} | {_ms(s['median_decision_s'])} | "
             f"{_ms(s['mean_decision_s'])} | {_ms(s['p95_decision_s'])} | "
             f"{_s(s['total_per_episode_s'])} | {_s(s['wall_per_episode_s'])} | {paper} | "
-            f"{_x(s['ratio_total'])} | {_x(s['ratio_decision'])} |")
+            f"{_x(s['ratio_total'])} | {_x(s['ratio_decision'])} |"
+        )
     if sim:
         count = f", {sim['decisions']} decisions" if sim["decisions"] else ""
-        lines += ["", (f"Simulator alone (trivial policy, {sim['n_tasks']}/{sim['n_robots']}, "
-                       f"{sim['episodes']} episodes{count}): "
-                       f"{sim['decisions_per_s']:.0f} decisions/s "
-                       f"({sim['us_per_decision']:.1f} us per decision).")]
+        lines += [
+            "",
+            (
+                f"Simulator alone (trivial policy, {sim['n_tasks']}/{sim['n_robots']}, "
+                f"{sim['episodes']} episodes{count}): "
+                f"{sim['decisions_per_s']:.0f} decisions/s "
+                f"({sim['us_per_decision']:.1f} us per decision)."
+            ),
+        ]
     if matchers:
-        lines += ["", ("| N_T | N_R | matcher | bigraphs | mean density | median ms | mean ms | "
-                       "total s | max relative gap to dense |"),
-                  "|---|---|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            (
+                "| N_T | N_R | matcher | bigraphs | mean density | median ms | mean ms | "
+                "total s | max relative gap to dense |"
+            ),
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
         for m in matchers:
-            lines.append(f"| {m['n_tasks']} | {m['n_robots']} | {m['matcher']} | "
-                         f"{m['bigraphs']} | {m['mean_density']:.2f} | {_ms(m['median_s'])} | "
-                         f"{_ms(m['mean_s'])} | {_s(m['total_s'])} | {m['max_rel_gap']:.1e} |")
+            lines.append(
+                f"| {m['n_tasks']} | {m['n_robots']} | {m['matcher']} | "
+                f"{m['bigraphs']} | {m['mean_density']:.2f} | {_ms(m['median_s'])} | "
+                f"{_ms(m['mean_s'])} | {_s(m['total_s'])} | {m['max_rel_gap']:.1e} |"
+            )
     for name, why in skipped.items():
         lines += ["", f"Skipped {name}: {why}"]
     return "\n".join(lines) + "\n"
@@ -337,17 +388,24 @@ def write_csv(path: Path, stats: list[dict[str, Any]], sim: dict[str, Any] | Non
     columns = list(stats[0]) if stats else ["allocator"]
 
     def write(handle: Any) -> None:
-        writer = csv.DictWriter(handle, fieldnames=columns + ["decisions_per_s"],
-                                lineterminator="\n")
+        writer = csv.DictWriter(
+            handle, fieldnames=[*columns, "decisions_per_s"], lineterminator="\n"
+        )
         writer.writeheader()
         for s in stats:
             writer.writerow(s)
         if sim:
-            writer.writerow({"allocator": "simulator alone", "n_tasks": sim["n_tasks"],
-                             "n_robots": sim["n_robots"], "episodes": sim["episodes"],
-                             "calls_per_episode": sim["decisions"] / sim["episodes"],
-                             "mean_decision_s": sim["us_per_decision"] * 1e-6,
-                             "decisions_per_s": sim["decisions_per_s"]})
+            writer.writerow(
+                {
+                    "allocator": "simulator alone",
+                    "n_tasks": sim["n_tasks"],
+                    "n_robots": sim["n_robots"],
+                    "episodes": sim["episodes"],
+                    "calls_per_episode": sim["decisions"] / sim["episodes"],
+                    "mean_decision_s": sim["us_per_decision"] * 1e-6,
+                    "decisions_per_s": sim["decisions_per_s"],
+                }
+            )
 
     atomic_write(path, write)
 
@@ -365,25 +423,39 @@ def read_csv(paths: Sequence[Path]) -> tuple[list[dict[str, Any]], dict[str, Any
             raise ValueError(f"{path}: cannot read ({exc.strerror})") from None
         for k, record in enumerate(records):
             try:
-                row = {key: (value if key == "allocator" else
-                             int(value) if key in ("n_tasks", "n_robots", "episodes") else
-                             float(value) if value != "" else float("nan"))
-                       for key, value in record.items()}
+                row = {
+                    key: (
+                        value
+                        if key == "allocator"
+                        else int(value)
+                        if key in ("n_tasks", "n_robots", "episodes")
+                        else float(value)
+                        if value != ""
+                        else float("nan")
+                    )
+                    for key, value in record.items()
+                }
             except ValueError:
-                raise ValueError(f"{path}: row {k + 1} is not a decision_time.csv row") \
-                    from None
+                raise ValueError(f"{path}: row {k + 1} is not a decision_time.csv row") from None
             if row["allocator"] == "simulator alone":
-                sim = {"n_tasks": row["n_tasks"], "n_robots": row["n_robots"],
-                       "episodes": row["episodes"],
-                       "decisions": (round(row["calls_per_episode"] * row["episodes"])
-                                     if np.isfinite(row["calls_per_episode"]) else 0),
-                       "decisions_per_s": row["decisions_per_s"],
-                       "us_per_decision": row["mean_decision_s"] * 1e6}
+                sim = {
+                    "n_tasks": row["n_tasks"],
+                    "n_robots": row["n_robots"],
+                    "episodes": row["episodes"],
+                    "decisions": (
+                        round(row["calls_per_episode"] * row["episodes"])
+                        if np.isfinite(row["calls_per_episode"])
+                        else 0
+                    ),
+                    "decisions_per_s": row["decisions_per_s"],
+                    "us_per_decision": row["mean_decision_s"] * 1e6,
+                }
             else:
                 row.pop("decisions_per_s", None)
                 rows[(row["allocator"], row["n_tasks"], row["n_robots"])] = row
-    return sorted(rows.values(), key=lambda r: (r["allocator"], r["n_tasks"] * r["n_robots"],
-                                                r["n_tasks"])), sim
+    return sorted(
+        rows.values(), key=lambda r: (r["allocator"], r["n_tasks"] * r["n_robots"], r["n_tasks"])
+    ), sim
 
 
 def write_plot(path: Path, stats: list[dict[str, Any]], note: str) -> None:
@@ -393,6 +465,7 @@ def write_plot(path: Path, stats: list[dict[str, Any]], note: str) -> None:
     dashed line, and no second copy of the paper's figures.
     """
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -402,18 +475,40 @@ def write_plot(path: Path, stats: list[dict[str, Any]], note: str) -> None:
     for name in names:
         base, variant = name.split("+")[0], "+" in name
         color = f"C{bases.index(base)}"
-        rows = sorted((s for s in stats if s["allocator"] == name),
-                      key=lambda s: s["n_tasks"] * s["n_robots"])
+        rows = sorted(
+            (s for s in stats if s["allocator"] == name), key=lambda s: s["n_tasks"] * s["n_robots"]
+        )
         x = [s["n_tasks"] * s["n_robots"] for s in rows]
-        ax.plot(x, [s["median_decision_s"] for s in rows], "^--" if variant else "o-",
-                color=color, alpha=0.6 if variant else 1.0, label=f"{name} (median)")
-        ax.plot(x, [s["mean_decision_s"] for s in rows], ":", color=color, alpha=0.7,
-                label=f"{name} (mean)")
-        paper = [(x_, s["paper_decision_s"]) for x_, s in zip(x, rows)
-                 if np.isfinite(s["paper_decision_s"])]
+        ax.plot(
+            x,
+            [s["median_decision_s"] for s in rows],
+            "^--" if variant else "o-",
+            color=color,
+            alpha=0.6 if variant else 1.0,
+            label=f"{name} (median)",
+        )
+        ax.plot(
+            x,
+            [s["mean_decision_s"] for s in rows],
+            ":",
+            color=color,
+            alpha=0.7,
+            label=f"{name} (mean)",
+        )
+        paper = [
+            (x_, s["paper_decision_s"])
+            for x_, s in zip(x, rows, strict=False)
+            if np.isfinite(s["paper_decision_s"])
+        ]
         if paper and not variant:
-            ax.plot(*zip(*paper), "s--", color=color, markerfacecolor="none", alpha=0.6,
-                    label=f"{name} (paper)")
+            ax.plot(
+                *zip(*paper, strict=False),
+                "s--",
+                color=color,
+                markerfacecolor="none",
+                alpha=0.6,
+                label=f"{name} (paper)",
+            )
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("N_T x N_R (robot-task pairs)")
@@ -430,35 +525,80 @@ def write_plot(path: Path, stats: list[dict[str, Any]], note: str) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--sizes", nargs="+", default=None, metavar="N_T/N_R",
-                        help="sizes (N_T/N_R) or groups: paper (the 8 of SPEC 3), extra "
-                        "(1000/240, 2000/480), all (default: paper; the extra sizes take "
-                        "minutes per episode)")
-    parser.add_argument("--scenarios", type=int, default=2,
-                        help="scenarios (seeds 0..N-1) per size up to 500/120 (default 2)")
-    parser.add_argument("--large-scenarios", type=int, default=1,
-                        help="scenarios per size above 500/120 (default 1)")
-    parser.add_argument("--allocators", nargs="+", default=None,
-                        help="allocator names (default: every one installed that constructs)")
-    parser.add_argument("--matchers", nargs="+", default=None,
-                        help="run every incentive allocator once per matcher (e.g. hungarian "
-                        "scipy dynamic); rows are labelled name+matcher")
-    parser.add_argument("--no-simulator", action="store_true",
-                        help="leave out the 'simulator alone' row")
-    parser.add_argument("--sim-episodes", type=int, default=50,
-                        help="episodes of the 'simulator alone' row (default 50)")
-    parser.add_argument("--compare-matchers", nargs="*", type=parse_size, default=None,
-                        metavar="N_T/N_R", help="also time dense vs sparse matchers on the "
-                        "bigraphs of one BiG-MRTA episode of these sizes (default 500/120)")
-    parser.add_argument("--every", type=int, default=5,
-                        help="--compare-matchers keeps every k-th bigraph (default 5)")
-    parser.add_argument("--out", type=Path, default=None,
-                        help="folder for decision_time.md, decision_time.csv and "
-                        "decision_time.png")
+    parser.add_argument(
+        "--sizes",
+        nargs="+",
+        default=None,
+        metavar="N_T/N_R",
+        help="sizes (N_T/N_R) or groups: paper (the 8 of SPEC 3), extra "
+        "(1000/240, 2000/480), all (default: paper; the extra sizes take "
+        "minutes per episode)",
+    )
+    parser.add_argument(
+        "--scenarios",
+        type=int,
+        default=2,
+        help="scenarios (seeds 0..N-1) per size up to 500/120 (default 2)",
+    )
+    parser.add_argument(
+        "--large-scenarios",
+        type=int,
+        default=1,
+        help="scenarios per size above 500/120 (default 1)",
+    )
+    parser.add_argument(
+        "--allocators",
+        nargs="+",
+        default=None,
+        help="allocator names (default: every one installed that constructs)",
+    )
+    parser.add_argument(
+        "--matchers",
+        nargs="+",
+        default=None,
+        help="run every incentive allocator once per matcher (e.g. hungarian "
+        "scipy dynamic); rows are labelled name+matcher",
+    )
+    parser.add_argument(
+        "--no-simulator", action="store_true", help="leave out the 'simulator alone' row"
+    )
+    parser.add_argument(
+        "--sim-episodes",
+        type=int,
+        default=50,
+        help="episodes of the 'simulator alone' row (default 50)",
+    )
+    parser.add_argument(
+        "--compare-matchers",
+        nargs="*",
+        type=parse_size,
+        default=None,
+        metavar="N_T/N_R",
+        help="also time dense vs sparse matchers on the "
+        "bigraphs of one BiG-MRTA episode of these sizes (default 500/120)",
+    )
+    parser.add_argument(
+        "--every",
+        type=int,
+        default=5,
+        help="--compare-matchers keeps every k-th bigraph (default 5)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="folder for decision_time.md, decision_time.csv and decision_time.png",
+    )
     parser.add_argument("--note", default="", help="text for the table title and plot")
-    parser.add_argument("--merge", nargs="+", type=Path, default=None, metavar="CSV",
-                        help="run nothing: render earlier decision_time.csv files as one "
-                        "table (and, with --out, one plot)")
+    parser.add_argument(
+        "--merge",
+        nargs="+",
+        type=Path,
+        default=None,
+        metavar="CSV",
+        help="run nothing: render earlier decision_time.csv files as one "
+        "table (and, with --out, one plot)",
+    )
     args = parser.parse_args(argv)
     try:
         args.sizes = parse_sizes(args.sizes) if args.sizes else list(DEFAULT_SIZES)
@@ -486,7 +626,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name, allocator in allocators.items():
         try:
             warm_up(allocator)
-        except Exception as exc:  # noqa: BLE001 - a plugin that cannot play is skipped
+        except Exception as exc:
             skipped[name] = f"{type(exc).__name__}: {exc}".splitlines()[0][:160]
             print(f"skipping {name}: {skipped[name]}", file=sys.stderr)
             continue
@@ -495,10 +635,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             t0 = time.perf_counter()
             s = play(allocator, n_t, n_r, range(count)).stats()
             stats.append(s)
-            print(f"{name} {n_t}/{n_r}: median {_ms(s['median_decision_s'])} ms, mean "
-                  f"{_ms(s['mean_decision_s'])} ms, total {_s(s['total_per_episode_s'])} s per "
-                  f"episode ({count} episodes, {time.perf_counter() - t0:.1f} s)",
-                  file=sys.stderr, flush=True)
+            print(
+                f"{name} {n_t}/{n_r}: median {_ms(s['median_decision_s'])} ms, mean "
+                f"{_ms(s['mean_decision_s'])} ms, total {_s(s['total_per_episode_s'])} s per "
+                f"episode ({count} episodes, {time.perf_counter() - t0:.1f} s)",
+                file=sys.stderr,
+                flush=True,
+            )
     sim = None if args.no_simulator else simulator_alone(args.sim_episodes)
     matchers = []
     if args.compare_matchers is not None:
@@ -506,8 +649,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     return _report(stats, sim, skipped, matchers, note, args.out)
 
 
-def _report(stats: list[dict[str, Any]], sim: dict[str, Any] | None, skipped: dict[str, str],
-            matchers: list[dict[str, Any]], note: str, out: Path | None) -> int:
+def _report(
+    stats: list[dict[str, Any]],
+    sim: dict[str, Any] | None,
+    skipped: dict[str, str],
+    matchers: list[dict[str, Any]],
+    note: str,
+    out: Path | None,
+) -> int:
     """Print the tables; with ``out``, write decision_time.md, .csv and .png there."""
     text = markdown(stats, sim, skipped, matchers, note)
     print(text)

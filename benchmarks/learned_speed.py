@@ -24,28 +24,30 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from mrta_plugins.bigcam.incentive import BiGCAMIncentive
-from mrta_plugins.capam.policy import CapAMPolicy
 
 from mrta import Allocator, CollectiveTransport, generate_scenario
 from mrta.nn.bigcam import BiGCAMNet
 from mrta.nn.capam import CapAMNet
+from mrta_plugins.bigcam.incentive import BiGCAMIncentive
+from mrta_plugins.capam.policy import CapAMPolicy
 
 
 def allocators(args: argparse.Namespace) -> dict[str, Allocator]:
     torch.manual_seed(0)
-    capam = (CapAMPolicy(args.capam) if args.capam else CapAMPolicy(network=CapAMNet()))
-    full = (BiGCAMIncentive(args.bigcam) if args.bigcam
-            else BiGCAMIncentive(network=BiGCAMNet()))
+    capam = CapAMPolicy(args.capam) if args.capam else CapAMPolicy(network=CapAMNet())
+    full = BiGCAMIncentive(args.bigcam) if args.bigcam else BiGCAMIncentive(network=BiGCAMNet())
     nearest = BiGCAMIncentive(network=full.net, bigraph="nearest")
-    return {"capam": Allocator(policy=capam, check=False),
-            "bigcam (full)": Allocator(incentive=full, check=False),
-            "bigcam (nearest 6x50)": Allocator(incentive=nearest, check=False),
-            "bigmrta": Allocator("bigmrta", check=False)}
+    return {
+        "capam": Allocator(policy=capam, check=False),
+        "bigcam (full)": Allocator(incentive=full, check=False),
+        "bigcam (nearest 6x50)": Allocator(incentive=nearest, check=False),
+        "bigmrta": Allocator("bigmrta", check=False),
+    }
 
 
-def time_decisions(models: dict[str, Allocator], n_tasks: int, n_robots: int, seeds: list[int],
-                   max_decisions: int) -> dict[str, np.ndarray]:
+def time_decisions(
+    models: dict[str, Allocator], n_tasks: int, n_robots: int, seeds: list[int], max_decisions: int
+) -> dict[str, np.ndarray]:
     """Seconds per decision of every model on BiG-MRTA's trajectories."""
     problem, expert = CollectiveTransport(), Allocator("bigmrta", check=False)
     times: dict[str, list[float]] = {name: [] for name in models}
@@ -75,14 +77,26 @@ def training_speed(model: str, n_envs: int, steps: int, threads: int) -> dict[st
 
     out = Path(tempfile.mkdtemp(prefix="mrta-bench-"))
     try:
-        config = training.TrainConfig(model=model, out=str(out), steps=steps, n_envs=n_envs,
-                                      n_steps=steps, batch_size=min(512, steps), micro_batch=512,
-                                      epochs=1, threads=threads, seed=0)
+        config = training.TrainConfig(
+            model=model,
+            out=str(out),
+            steps=steps,
+            n_envs=n_envs,
+            n_steps=steps,
+            batch_size=min(512, steps),
+            micro_batch=512,
+            epochs=1,
+            threads=threads,
+            seed=0,
+        )
         training.train(config, progress=False, log=lambda s: None)
         row = training.read_curve(out / "curve.csv")[-1]
         collect, update = float(row["steps_per_s"]), float(row["update_s"])
-        return {"collect": collect, "update_s": update,
-                "overall": steps / (steps / collect + update)}
+        return {
+            "collect": collect,
+            "update_s": update,
+            "overall": steps / (steps / collect + update),
+        }
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
@@ -93,35 +107,55 @@ def main() -> None:
     p.add_argument("--bigcam", default=None, help="BiG-CAM checkpoint (default: untrained)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--small-scenarios", type=int, default=5, help="50/6 scenarios (5)")
-    p.add_argument("--large-decisions", type=int, default=300,
-                   help="decisions timed on the 500/120 scenario (300; 0 = the whole episode)")
-    p.add_argument("--train-steps", type=int, default=2048,
-                   help="PPO steps per training measurement (2048; 0 = skip)")
+    p.add_argument(
+        "--large-decisions",
+        type=int,
+        default=300,
+        help="decisions timed on the 500/120 scenario (300; 0 = the whole episode)",
+    )
+    p.add_argument(
+        "--train-steps",
+        type=int,
+        default=2048,
+        help="PPO steps per training measurement (2048; 0 = skip)",
+    )
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     models = allocators(args)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} thread(s); "
-          "inference per decision on BiG-MRTA's trajectories (ms)")
-    print(f"{'size':>8}  {'allocator':<22} {'decisions':>9} {'mean':>8} {'median':>8} "
-          f"{'p90':>8} {'sum s':>8}")
-    for (n_t, n_r), seeds, cap in [((50, 6), list(range(args.small_scenarios)), 10 ** 9),
-                                   ((500, 120), [0], args.large_decisions or 10 ** 9)]:
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} thread(s); "
+        "inference per decision on BiG-MRTA's trajectories (ms)"
+    )
+    print(
+        f"{'size':>8}  {'allocator':<22} {'decisions':>9} {'mean':>8} {'median':>8} "
+        f"{'p90':>8} {'sum s':>8}"
+    )
+    for (n_t, n_r), seeds, cap in [
+        ((50, 6), list(range(args.small_scenarios)), 10**9),
+        ((500, 120), [0], args.large_decisions or 10**9),
+    ]:
         time_decisions(models, n_t, n_r, [1000], 5)  # warm-up
         result = time_decisions(models, n_t, n_r, seeds, cap)
         for name, t in result.items():
             ms = t * 1e3
-            print(f"{n_t:>4}/{n_r:<3}  {name:<22} {t.size:>9} {ms.mean():>8.3f} "
-                  f"{np.median(ms):>8.3f} {np.percentile(ms, 90):>8.3f} "
-                  f"{t.sum() / len(seeds):>8.3f}")
+            print(
+                f"{n_t:>4}/{n_r:<3}  {name:<22} {t.size:>9} {ms.mean():>8.3f} "
+                f"{np.median(ms):>8.3f} {np.percentile(ms, 90):>8.3f} "
+                f"{t.sum() / len(seeds):>8.3f}"
+            )
     if args.train_steps:
-        print(f"\nPPO training at 50/6, {args.train_steps} steps, h=128, 1 epoch of minibatches "
-              "of 512 (env steps/s)")
+        print(
+            f"\nPPO training at 50/6, {args.train_steps} steps, h=128, 1 epoch of minibatches "
+            "of 512 (env steps/s)"
+        )
         print(f"{'model':<8} {'envs':>4} {'collect':>10} {'update s':>9} {'overall':>9}")
         for model in ("capam", "bigcam"):
             for n_envs in (1, 2):
                 r = training_speed(model, n_envs, args.train_steps, args.threads)
-                print(f"{model:<8} {n_envs:>4} {r['collect']:>10.1f} {r['update_s']:>9.2f} "
-                      f"{r['overall']:>9.1f}")
+                print(
+                    f"{model:<8} {n_envs:>4} {r['collect']:>10.1f} {r['update_s']:>9.2f} "
+                    f"{r['overall']:>9.1f}"
+                )
 
 
 if __name__ == "__main__":

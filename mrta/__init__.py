@@ -37,8 +37,9 @@ def _register_env() -> None:
     import gymnasium
 
     if "mrta/CollectiveTransport-v0" not in gymnasium.registry:
-        gymnasium.register(id="mrta/CollectiveTransport-v0",
-                           entry_point="mrta.env:CollectiveTransportEnv")
+        gymnasium.register(
+            id="mrta/CollectiveTransport-v0", entry_point="mrta.env:CollectiveTransportEnv"
+        )
 
 
 _register_env()

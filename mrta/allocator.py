@@ -1,8 +1,8 @@
 """The Allocator: a Policy made of an IncentiveModel and a Matcher (or wrapping a Policy).
 
-    >>> from mrta import Allocator, generate_scenario
-    >>> episode = Allocator("bigmrta").run(generate_scenario(50, 6, seed=0))
-    >>> round(episode.completion_rate, 2)  # doctest: +SKIP
+>>> from mrta import Allocator, generate_scenario
+>>> episode = Allocator("bigmrta").run(generate_scenario(50, 6, seed=0))
+>>> round(episode.completion_rate, 2)  # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -50,9 +50,17 @@ class Allocator(Policy):
         **options: passed to the named plugin's factory (e.g. ``checkpoint=...``).
     """
 
-    def __init__(self, name: str | None = None, *, incentive: IncentiveModel | str | None = None,
-                 matcher: Matcher | str = "hungarian", policy: Policy | str | None = None,
-                 seed: int | None = 0, check: bool = True, **options: Any) -> None:
+    def __init__(
+        self,
+        name: str | None = None,
+        *,
+        incentive: IncentiveModel | str | None = None,
+        matcher: Matcher | str = "hungarian",
+        policy: Policy | str | None = None,
+        seed: int | None = 0,
+        check: bool = True,
+        **options: Any,
+    ) -> None:
         self.seed = seed
         self.check = check
         self.incentive: IncentiveModel | None = None
@@ -72,10 +80,11 @@ class Allocator(Policy):
                 policy = name
             else:
                 known = sorted(reg.entries["incentive"]) + sorted(reg.entries["policy"])
-                hint = (f" (plugin failed to load: {reg.failed[name]})"
-                        if name in reg.failed else "")
-                raise ValueError(f"allocator {name!r} is not installed{hint}; installed: "
-                                 f"{', '.join(known) or 'none'}")
+                hint = f" (plugin failed to load: {reg.failed[name]})" if name in reg.failed else ""
+                raise ValueError(
+                    f"allocator {name!r} is not installed{hint}; installed: "
+                    f"{', '.join(known) or 'none'}"
+                )
         if isinstance(incentive, str):
             incentive = plugins.create("incentive", incentive, **options)
             options = {}
@@ -86,8 +95,9 @@ class Allocator(Policy):
             raise ValueError(f"Allocator: options {sorted(options)} apply only to a named plugin")
         if incentive is not None:
             if not isinstance(matcher, Matcher):
-                matcher = plugins.create("matcher", matcher) if isinstance(matcher, str) \
-                    else matcher
+                matcher = (
+                    plugins.create("matcher", matcher) if isinstance(matcher, str) else matcher
+                )
             self.incentive, self.matcher = incentive, matcher
             self.name = name or getattr(incentive, "name", "") or type(incentive).__name__
         else:
@@ -163,13 +173,16 @@ class Allocator(Policy):
         if task < 0:
             return DEPOT
         if task >= block.shape[1]:
-            raise PluginError(f"matcher {getattr(self.matcher, 'name', '')!r}, decision of "
-                              f"{self._where(state)}: column {task} is outside the "
-                              f"{block.shape} bigraph")
+            raise PluginError(
+                f"matcher {getattr(self.matcher, 'name', '')!r}, decision of "
+                f"{self._where(state)}: column {task} is outside the "
+                f"{block.shape} bigraph"
+            )
         return (task if cols is None else int(cols[task])) + 1
 
-    def _mask_all(self, weights: np.ndarray, feasible: np.ndarray, *,
-                  reuse: bool = True) -> np.ndarray:
+    def _mask_all(
+        self, weights: np.ndarray, feasible: np.ndarray, *, reuse: bool = True
+    ) -> np.ndarray:
         """``np.where(feasible, weights, 0.0)``, into a reused buffer (or, with ``reuse``
         False, into ``weights`` itself, a copy the caller owns).
 
@@ -196,11 +209,15 @@ class Allocator(Policy):
         plugin = f"incentive {self.name!r}"
         shape = state.feasible.shape
         if weights.shape != shape:
-            raise PluginError(f"{plugin}, decision of {self._where(state)}: weights have shape "
-                              f"{weights.shape}, expected (N_R, N_T) = {shape}")
+            raise PluginError(
+                f"{plugin}, decision of {self._where(state)}: weights have shape "
+                f"{weights.shape}, expected (N_R, N_T) = {shape}"
+            )
         if not np.issubdtype(weights.dtype, np.number):
-            raise PluginError(f"{plugin}, decision of {self._where(state)}: weights of dtype "
-                              f"{weights.dtype} are not numbers")
+            raise PluginError(
+                f"{plugin}, decision of {self._where(state)}: weights of dtype "
+                f"{weights.dtype} are not numbers"
+            )
         # Fast paths proving "finite and >= 0" in one or two passes; anything else falls
         # through to the exact checks below, which name the first bad entry.
         if weights.size == 0:
@@ -215,21 +232,29 @@ class Allocator(Policy):
             return  # a NaN fails min >= 0
         if not np.isfinite(weights).all():
             r, i = np.argwhere(~np.isfinite(weights))[0]
-            raise PluginError(f"{plugin}, decision of {self._where(state)}: weight "
-                              f"[{r}, {i}] = {weights[r, i]} is not finite")
+            raise PluginError(
+                f"{plugin}, decision of {self._where(state)}: weight "
+                f"[{r}, {i}] = {weights[r, i]} is not finite"
+            )
         if (weights < 0).any():
             r, i = np.argwhere(weights < 0)[0]
-            raise PluginError(f"{plugin}, decision of {self._where(state)}: weight "
-                              f"[{r}, {i}] = {weights[r, i]} is negative")
+            raise PluginError(
+                f"{plugin}, decision of {self._where(state)}: weight "
+                f"[{r}, {i}] = {weights[r, i]} is negative"
+            )
 
     def _check_action(self, state: Any, robot: int, action: object) -> None:
         plugin = f"{'policy' if self.policy is not None else 'allocator'} {self.name!r}"
         if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
-            raise PluginError(f"{plugin}, decision of {self._where(state)}: action {action!r} "
-                              "is not an int")
+            raise PluginError(
+                f"{plugin}, decision of {self._where(state)}: action {action!r} is not an int"
+            )
         if not 0 <= action <= state.n_tasks:
-            raise PluginError(f"{plugin}, decision of {self._where(state)}: action {action} is "
-                              f"unknown (0 = depot, 1..{state.n_tasks} = tasks)")
+            raise PluginError(
+                f"{plugin}, decision of {self._where(state)}: action {action} is "
+                f"unknown (0 = depot, 1..{state.n_tasks} = tasks)"
+            )
         if action != DEPOT and not state.feasible[robot, action - 1]:
-            raise PluginError(f"{plugin}, decision of {self._where(state)}: task {action} is "
-                              "not feasible")
+            raise PluginError(
+                f"{plugin}, decision of {self._where(state)}: task {action} is not feasible"
+            )

@@ -12,8 +12,9 @@ import mrta.commands
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mrta", description="Multi-robot task allocation by "
-                                     "maximum-weight bigraph matching.")
+    parser = argparse.ArgumentParser(
+        prog="mrta", description="Multi-robot task allocation by maximum-weight bigraph matching."
+    )
     parser.add_argument("--version", action="version", version=f"mrta {mrta.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(mrta.commands.__path__), key=lambda m: m.name):

@@ -23,14 +23,20 @@ is replaced by the depot and flagged in ``info["invalid_action"]``.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from mrta.features import (ROBOT_FEATURES, TASK_FEATURES, TIME_SCALE, robot_features,
-                           similarity_adjacency, task_features)
+from mrta.features import (
+    ROBOT_FEATURES,
+    TASK_FEATURES,
+    TIME_SCALE,
+    robot_features,
+    similarity_adjacency,
+    task_features,
+)
 from mrta.interfaces import DEPOT
 from mrta.problems.collective_transport import CollectiveTransport, State
 from mrta.scenario import Scenario, generate_scenario
@@ -46,11 +52,18 @@ class CollectiveTransportEnv(gym.Env):
         generator: keyword options of ``generate_scenario`` (capacity, range, ...).
     """
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
-    def __init__(self, n_tasks: int = 50, n_robots: int = 6, *, max_tasks: int | None = None,
-                 max_robots: int | None = None, scenarios: Sequence[Scenario] | None = None,
-                 generator: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        n_tasks: int = 50,
+        n_robots: int = 6,
+        *,
+        max_tasks: int | None = None,
+        max_robots: int | None = None,
+        scenarios: Sequence[Scenario] | None = None,
+        generator: dict[str, Any] | None = None,
+    ) -> None:
         self.scenarios = list(scenarios) if scenarios is not None else None
         if self.scenarios is not None:
             if not self.scenarios:
@@ -63,42 +76,50 @@ class CollectiveTransportEnv(gym.Env):
         self.max_tasks = int(max_tasks or self.n_tasks)
         self.max_robots = int(max_robots or self.n_robots)
         if self.max_tasks < self.n_tasks or self.max_robots < self.n_robots:
-            raise ValueError(f"max_tasks, max_robots: {self.max_tasks}, {self.max_robots} must "
-                             f"be >= the scenario size {self.n_tasks}, {self.n_robots}")
+            raise ValueError(
+                f"max_tasks, max_robots: {self.max_tasks}, {self.max_robots} must "
+                f"be >= the scenario size {self.n_tasks}, {self.n_robots}"
+            )
         self.generator = dict(generator or {})
         self.problem = CollectiveTransport()
         self.state: State | None = None
         self._next_scenario = 0
         t, r = self.max_tasks, self.max_robots
         big = np.float32(1e6)
-        self.observation_space = spaces.Dict({
-            "task_features": spaces.Box(-big, big, (t, TASK_FEATURES), np.float32),
-            "task_mask": spaces.Box(0, 1, (t,), np.int8),
-            "task_adjacency": spaces.Box(0.0, 1.0, (t, t), np.float32),
-            "robot_features": spaces.Box(-big, big, (r, ROBOT_FEATURES), np.float32),
-            "robot_mask": spaces.Box(0, 1, (r,), np.int8),
-            "robot_adjacency": spaces.Box(0.0, 1.0, (r, r), np.float32),
-            "robot": spaces.Discrete(r),
-            "bigraph_mask": spaces.Box(0, 1, (r, t), np.int8),
-            "action_mask": spaces.Box(0, 1, (1 + t,), np.int8),
-            "time": spaces.Box(0.0, big, (1,), np.float32),
-        })
+        self.observation_space = spaces.Dict(
+            {
+                "task_features": spaces.Box(-big, big, (t, TASK_FEATURES), np.float32),
+                "task_mask": spaces.Box(0, 1, (t,), np.int8),
+                "task_adjacency": spaces.Box(0.0, 1.0, (t, t), np.float32),
+                "robot_features": spaces.Box(-big, big, (r, ROBOT_FEATURES), np.float32),
+                "robot_mask": spaces.Box(0, 1, (r,), np.int8),
+                "robot_adjacency": spaces.Box(0.0, 1.0, (r, r), np.float32),
+                "robot": spaces.Discrete(r),
+                "bigraph_mask": spaces.Box(0, 1, (r, t), np.int8),
+                "action_mask": spaces.Box(0, 1, (1 + t,), np.int8),
+                "time": spaces.Box(0.0, big, (1,), np.float32),
+            }
+        )
         self.action_space = spaces.Discrete(1 + t)
 
     # ---- Gymnasium API -----------------------------------------------------------------
-    def reset(self, *, seed: int | None = None,
-              options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict]:
         super().reset(seed=seed)
         scenario = (options or {}).get("scenario")
         if scenario is None and self.scenarios is not None:
             scenario = self.scenarios[self._next_scenario % len(self.scenarios)]
             self._next_scenario += 1
         if scenario is None:
-            scenario = generate_scenario(self.n_tasks, self.n_robots, seed=self.np_random,
-                                         **self.generator)
+            scenario = generate_scenario(
+                self.n_tasks, self.n_robots, seed=self.np_random, **self.generator
+            )
         if scenario.n_tasks > self.max_tasks or scenario.n_robots > self.max_robots:
-            raise ValueError(f"scenario: {scenario.n_tasks} tasks / {scenario.n_robots} robots "
-                             f"exceed the env's {self.max_tasks} / {self.max_robots}")
+            raise ValueError(
+                f"scenario: {scenario.n_tasks} tasks / {scenario.n_robots} robots "
+                f"exceed the env's {self.max_tasks} / {self.max_robots}"
+            )
         self.state = self.problem.reset(scenario)
         self._advance()
         return self._observation(), self._info()
@@ -109,7 +130,8 @@ class CollectiveTransportEnv(gym.Env):
         state = self.state
         action = int(action)
         invalid = not (0 <= action <= state.n_tasks) or (
-            action != DEPOT and not state.feasible[state.robot, action - 1])
+            action != DEPOT and not state.feasible[state.robot, action - 1]
+        )
         if invalid:
             action = DEPOT
         _, reward = self.problem.step(state, state.robot, action)
@@ -131,15 +153,20 @@ class CollectiveTransportEnv(gym.Env):
 
     def _info(self) -> dict[str, Any]:
         state = self.state
-        return {"completion_rate": state.completion_rate(), "time": state.time,
-                "n_tasks": state.n_tasks, "n_robots": state.n_robots}
+        return {
+            "completion_rate": state.completion_rate(),
+            "time": state.time,
+            "n_tasks": state.n_tasks,
+            "n_robots": state.n_robots,
+        }
 
     def _observation(self) -> dict[str, np.ndarray]:
         return observation(self.state, self.max_tasks, self.max_robots)
 
 
-def observation(state: State, max_tasks: int | None = None,
-                max_robots: int | None = None) -> dict[str, np.ndarray]:
+def observation(
+    state: State, max_tasks: int | None = None, max_robots: int | None = None
+) -> dict[str, np.ndarray]:
     """The padded Dict observation of ``state`` (see the module docstring)."""
     n_t, n_r = state.n_tasks, state.n_robots
     t, r = max_tasks or n_t, max_robots or n_r
@@ -165,5 +192,5 @@ def observation(state: State, max_tasks: int | None = None,
     obs["bigraph_mask"][:n_r, :n_t] = state.feasible
     obs["action_mask"][0] = 1
     if state.robot >= 0:
-        obs["action_mask"][1:n_t + 1] = state.feasible[state.robot]
+        obs["action_mask"][1 : n_t + 1] = state.feasible[state.robot]
     return obs

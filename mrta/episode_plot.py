@@ -90,8 +90,10 @@ def completion_times(trace: Mapping[str, Any]) -> np.ndarray:
 
 
 #: Robot colours: tab10, then tab20, without their greens and reds (the task outcomes).
-_ROBOT_PALETTES = ([plt.get_cmap("tab10").colors[k] for k in (0, 1, 4, 5, 6, 7, 8, 9)],
-                   [plt.get_cmap("tab20").colors[k] for k in range(20) if k not in (4, 5, 6, 7)])
+_ROBOT_PALETTES = (
+    [plt.get_cmap("tab10").colors[k] for k in (0, 1, 4, 5, 6, 7, 8, 9)],
+    [plt.get_cmap("tab20").colors[k] for k in range(20) if k not in (4, 5, 6, 7)],
+)
 
 
 def _colours(n: int) -> np.ndarray:
@@ -106,10 +108,16 @@ def _colours(n: int) -> np.ndarray:
 def _base(ax: Any, scenario: Scenario) -> Any:
     """Draw the depot and the tasks (sized by demand); returns the tasks' scatter."""
     sizes = 12.0 + 14.0 * scenario.demand
-    tasks = ax.scatter(scenario.task_xy[:, 0], scenario.task_xy[:, 1], s=sizes,
-                       c=OPEN_COLOUR, edgecolors="black", linewidths=0.5, zorder=3)
-    ax.scatter([scenario.depot[0]], [scenario.depot[1]], marker="s", s=120, c="black",
-               zorder=4)
+    tasks = ax.scatter(
+        scenario.task_xy[:, 0],
+        scenario.task_xy[:, 1],
+        s=sizes,
+        c=OPEN_COLOUR,
+        edgecolors="black",
+        linewidths=0.5,
+        zorder=3,
+    )
+    ax.scatter([scenario.depot[0]], [scenario.depot[1]], marker="s", s=120, c="black", zorder=4)
     ax.set_aspect("equal")
     ax.set_xlabel("x, km")
     ax.set_ylabel("y, km")
@@ -124,15 +132,30 @@ def _base(ax: Any, scenario: Scenario) -> Any:
 def _legend(ax: Any, colours: np.ndarray) -> None:
     handles = [
         Line2D([], [], marker="s", ls="", color="black", label="depot"),
-        Line2D([], [], marker="o", ls="", markerfacecolor=COMPLETED_COLOUR,
-               markeredgecolor="black", label="task completed"),
-        Line2D([], [], marker="o", ls="", markerfacecolor=FAILED_COLOUR,
-               markeredgecolor="black", label="task failed"),
+        Line2D(
+            [],
+            [],
+            marker="o",
+            ls="",
+            markerfacecolor=COMPLETED_COLOUR,
+            markeredgecolor="black",
+            label="task completed",
+        ),
+        Line2D(
+            [],
+            [],
+            marker="o",
+            ls="",
+            markerfacecolor=FAILED_COLOUR,
+            markeredgecolor="black",
+            label="task failed",
+        ),
     ]
     if len(colours) <= 8:
         handles += [Line2D([], [], color=c, label=f"robot {r}") for r, c in enumerate(colours)]
-    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
-              borderaxespad=0.0)
+    ax.legend(
+        handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0
+    )
 
 
 def _outcome_colours(trace: Mapping[str, Any]) -> np.ndarray:
@@ -144,12 +167,15 @@ def _outcome_colours(trace: Mapping[str, Any]) -> np.ndarray:
 
 def _title(trace: Mapping[str, Any]) -> str:
     s = trace["scenario"]
-    return (f"{trace['allocator']}: {s.n_tasks} tasks, {s.n_robots} robots, "
-            f"{100 * trace['completion_rate']:.1f}% completed")
+    return (
+        f"{trace['allocator']}: {s.n_tasks} tasks, {s.n_robots} robots, "
+        f"{100 * trace['completion_rate']:.1f}% completed"
+    )
 
 
-def plot_routes(trace: Mapping[str, Any] | str | os.PathLike[str],
-                path: str | os.PathLike[str], dpi: int = 120) -> Path:
+def plot_routes(
+    trace: Mapping[str, Any] | str | os.PathLike[str], path: str | os.PathLike[str], dpi: int = 120
+) -> Path:
     """Draw the episode's routes to a PNG (written atomically); returns its path."""
     trace = _trace(trace)
     scenario: Scenario = trace["scenario"]
@@ -167,15 +193,18 @@ def plot_routes(trace: Mapping[str, Any] | str | os.PathLike[str],
         ax.set_title(_title(trace), fontsize=10)
         _legend(ax, colours)
         fig.tight_layout()
-        return atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=dpi),
-                            binary=True)
+        return atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=dpi), binary=True)
     finally:
         plt.close(fig)
 
 
-def animate_routes(trace: Mapping[str, Any] | str | os.PathLike[str],
-                   path: str | os.PathLike[str], frames: int = 80, fps: int = 10,
-                   dpi: int = 80) -> Path:
+def animate_routes(
+    trace: Mapping[str, Any] | str | os.PathLike[str],
+    path: str | os.PathLike[str],
+    frames: int = 80,
+    fps: int = 10,
+    dpi: int = 80,
+) -> Path:
     """Animate the episode over time to a GIF (Pillow writer); returns its path.
 
     ``frames`` evenly spaced instants from t = 0 to the last arrival; each shows the robots, the
@@ -197,9 +226,16 @@ def animate_routes(trace: Mapping[str, Any] | str | os.PathLike[str],
     fig, ax = plt.subplots(figsize=(7.5, 6))
     tasks = _base(ax, scenario)
     trails = [ax.plot([], [], "-", color=c, lw=1.0, alpha=0.6, zorder=2)[0] for c in colours]
-    robots = ax.scatter(np.full(scenario.n_robots, scenario.depot[0]),
-                        np.full(scenario.n_robots, scenario.depot[1]), s=55, c=colours,
-                        marker="D", edgecolors="black", linewidths=0.6, zorder=5)
+    robots = ax.scatter(
+        np.full(scenario.n_robots, scenario.depot[0]),
+        np.full(scenario.n_robots, scenario.depot[1]),
+        s=55,
+        c=colours,
+        marker="D",
+        edgecolors="black",
+        linewidths=0.6,
+        zorder=5,
+    )
     _legend(ax, colours)
     ax.set_title(f"{_title(trace)}\nt = {0.0:6.1f} s", fontsize=10)
     fig.tight_layout()
@@ -210,8 +246,11 @@ def animate_routes(trace: Mapping[str, Any] | str | os.PathLike[str],
         robots.set_offsets(where)
         for r, leg in enumerate(legs):
             passed = leg[leg[:, 0] < t] if leg.shape[0] else leg
-            xy = np.vstack([scenario.depot[None, :], passed[:, 4:6][:-1], where[r][None, :]]) \
-                if passed.shape[0] else scenario.depot[None, :]
+            xy = (
+                np.vstack([scenario.depot[None, :], passed[:, 4:6][:-1], where[r][None, :]])
+                if passed.shape[0]
+                else scenario.depot[None, :]
+            )
             trails[r].set_data(xy[:, 0], xy[:, 1])
         state = np.full(scenario.n_tasks, OPEN_COLOUR, dtype=object)
         state[(scenario.deadline < t) & np.isnan(done_at)] = FAILED_COLOUR

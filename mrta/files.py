@@ -10,9 +10,9 @@ import json
 import os
 import tempfile
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
-from typing import Any, IO
+from typing import IO, Any
 
 #: Largest JSON file mrta reads (bytes); larger ones are refused before parsing.
 MAX_JSON_BYTES = 512 * 1024 * 1024
@@ -37,22 +37,22 @@ def atomic_path(path: str | os.PathLike[str], suffix: str = ".tmp") -> Iterator[
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual file mode
         os.replace(tmp, path)
     except BaseException:
-        try:
+        with suppress(FileNotFoundError):
             os.unlink(tmp)
-        except FileNotFoundError:
-            pass
         raise
 
 
-def atomic_write(path: str | os.PathLike[str], write: Callable[[IO[Any]], None], *,
-                 binary: bool = False) -> Path:
+def atomic_write(
+    path: str | os.PathLike[str], write: Callable[[IO[Any]], None], *, binary: bool = False
+) -> Path:
     """Call ``write(file)`` on a temporary file beside ``path``, then rename it onto ``path``."""
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb" if binary else "w", **({} if binary else {"encoding": "utf-8"})) \
-                as handle:
-            write(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
+    with (
+        atomic_path(path) as tmp,
+        open(tmp, "wb" if binary else "w", **({} if binary else {"encoding": "utf-8"})) as handle,
+    ):
+        write(handle)
+        handle.flush()
+        os.fsync(handle.fileno())
     return Path(path)
 
 
@@ -89,8 +89,9 @@ def loads(text: str, source: str = "<string>") -> Any:
     try:
         return json.loads(text, parse_constant=_no_constant)
     except json.JSONDecodeError as exc:
-        raise ValueError(f"{source}: malformed JSON ({exc.msg} at line {exc.lineno} "
-                         f"column {exc.colno})") from None
+        raise ValueError(
+            f"{source}: malformed JSON ({exc.msg} at line {exc.lineno} column {exc.colno})"
+        ) from None
     except RecursionError:
         raise ValueError(f"{source}: JSON nested too deeply") from None
     except ValueError as exc:

@@ -59,7 +59,7 @@ class IncentiveModel(ABC):
 
     name: str = ""
 
-    def reset(self, scenario: Scenario, rng: np.random.Generator) -> None:
+    def reset(self, scenario: Scenario, rng: np.random.Generator) -> None:  # noqa: B027
         """Called at the start of every episode (with the episode's seeded generator)."""
 
     @abstractmethod
@@ -72,7 +72,7 @@ class Matcher(ABC):
 
     name: str = ""
 
-    def reset(self) -> None:
+    def reset(self) -> None:  # noqa: B027
         """Called at the start of every episode: forget any state kept between calls.
 
         A matcher may also define ``prepare(n_robots, n_tasks)``: called before ``reset`` with
@@ -93,7 +93,7 @@ class Policy(ABC):
 
     name: str = ""
 
-    def reset(self, scenario: Scenario, rng: np.random.Generator) -> None:
+    def reset(self, scenario: Scenario, rng: np.random.Generator) -> None:  # noqa: B027
         """Called at the start of every episode (with the episode's seeded generator)."""
 
     @abstractmethod

@@ -43,6 +43,8 @@ def check_fits(n_tasks: int, n_robots: int, available: int | None = None) -> Non
     need = episode_bytes(n_tasks, n_robots)
     have = available_bytes() if available is None else available
     if need > HEADROOM * have:
-        raise ValueError(f"scenario: {n_tasks} tasks x {n_robots} robots needs about "
-                         f"{need / 2**30:.1f} GiB of memory, but only {have / 2**30:.1f} GiB "
-                         "is available: refused before starting")
+        raise ValueError(
+            f"scenario: {n_tasks} tasks x {n_robots} robots needs about "
+            f"{need / 2**30:.1f} GiB of memory, but only {have / 2**30:.1f} GiB "
+            "is available: refused before starting"
+        )

@@ -7,6 +7,7 @@ import gives one warning naming it, and the rest works.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
 import warnings
@@ -21,8 +22,12 @@ from mrta import hookspecs
 
 GROUP = "mrta"
 KINDS = ("problem", "incentive", "matcher", "policy")
-_HOOKS = {"problem": "register_problems", "incentive": "register_incentives",
-          "matcher": "register_matchers", "policy": "register_policies"}
+_HOOKS = {
+    "problem": "register_problems",
+    "incentive": "register_incentives",
+    "matcher": "register_matchers",
+    "policy": "register_policies",
+}
 
 
 @dataclass(frozen=True)
@@ -56,13 +61,16 @@ class Registry:
 
             def register(name: str, factory: Callable[..., Any], _kind: str = kind) -> None:
                 if not isinstance(name, str) or not name:
-                    raise ValueError(f"plugin {plugin!r}: component name {name!r} must be a "
-                                     "non-empty string")
+                    raise ValueError(
+                        f"plugin {plugin!r}: component name {name!r} must be a non-empty string"
+                    )
                 if name in self.entries[_kind]:
                     old = self.entries[_kind][name]
-                    warnings.warn(f"mrta: plugin {plugin!r} registers {_kind} {name!r} already "
-                                  f"registered by {old.plugin!r}; keeping the first",
-                                  stacklevel=2)
+                    warnings.warn(
+                        f"mrta: plugin {plugin!r} registers {_kind} {name!r} already "
+                        f"registered by {old.plugin!r}; keeping the first",
+                        stacklevel=2,
+                    )
                     return
                 self.entries[_kind][name] = Entry(name, _kind, factory, plugin, package, version)
 
@@ -75,8 +83,9 @@ class Registry:
         except KeyError:
             known = ", ".join(sorted(self.entries[kind])) or "none"
             hint = f" (plugin failed to load: {self.failed[name]})" if name in self.failed else ""
-            raise ValueError(f"{kind} {name!r} is not installed{hint}; installed: {known}") \
-                from None
+            raise ValueError(
+                f"{kind} {name!r} is not installed{hint}; installed: {known}"
+            ) from None
 
     def create(self, kind: str, name: str, **options: Any) -> Any:
         """Build the component ``name`` of ``kind`` with ``options``."""
@@ -86,10 +95,8 @@ class Registry:
         except TypeError as exc:
             raise ValueError(f"{kind} {name!r}: bad options {sorted(options)}: {exc}") from None
         if not getattr(obj, "name", ""):
-            try:
+            with contextlib.suppress(AttributeError):
                 obj.name = name
-            except AttributeError:
-                pass
         return obj
 
     def all(self) -> list[Entry]:
@@ -116,10 +123,14 @@ def load_registry() -> Registry:
         try:
             module = ep.load()
             registry.add_plugin(module, ep.name, package, version)
-        except Exception as exc:  # noqa: BLE001 - any failure of a plugin is reported, not fatal
+        except Exception as exc:
             registry.failed[ep.name] = f"{type(exc).__name__}: {exc}"
-            warnings.warn(f"mrta: plugin {ep.name!r} ({ep.value}) failed to load: "
-                          f"{type(exc).__name__}: {exc}", RuntimeWarning, stacklevel=2)
+            warnings.warn(
+                f"mrta: plugin {ep.name!r} ({ep.value}) failed to load: "
+                f"{type(exc).__name__}: {exc}",
+                RuntimeWarning,
+                stacklevel=2,
+            )
     return registry
 
 

@@ -41,8 +41,9 @@ def _fail(name: str, value: object, why: str) -> ValueError:
     return ValueError(f"{name}: {text} {why}")
 
 
-def number_field(name: str, value: object, *, positive: bool = False,
-                 integer: bool = False) -> float:
+def number_field(
+    name: str, value: object, *, positive: bool = False, integer: bool = False
+) -> float:
     """One finite real number from a JSON value; booleans and strings are refused."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise _fail(name, value, "must be a number")
@@ -58,8 +59,9 @@ def number_field(name: str, value: object, *, positive: bool = False,
     return number
 
 
-def _vector(name: str, values: object, *, positive: bool = False, integer: bool = False,
-            unit: str = "") -> np.ndarray:
+def _vector(
+    name: str, values: object, *, positive: bool = False, integer: bool = False, unit: str = ""
+) -> np.ndarray:
     """A 1-D float array from a list (or array) of numbers, each checked and named by index."""
     if isinstance(values, np.ndarray):
         if values.ndim != 1:
@@ -134,14 +136,15 @@ class Scenario:
             raise ValueError("tasks: a scenario needs at least one task")
         x = _vector("tasks.x", xy[:, 0])
         y = _vector("tasks.y", xy[:, 1])
-        demand = _vector("tasks.demand", self.demand, positive=True, integer=True,
-                         unit="demand")
+        demand = _vector("tasks.demand", self.demand, positive=True, integer=True, unit="demand")
         deadline = _vector("tasks.deadline", self.deadline, positive=True, unit="deadline (s)")
         n_tasks = len(x)
         for name, arr in (("tasks.demand", demand), ("tasks.deadline", deadline)):
             if len(arr) != n_tasks:
-                raise ValueError(f"{name}: has {len(arr)} values but tasks.x has {n_tasks}; "
-                                 "every task list must have one value per task")
+                raise ValueError(
+                    f"{name}: has {len(arr)} values but tasks.x has {n_tasks}; "
+                    "every task list must have one value per task"
+                )
         n_robots = number_field("robots.count", self.n_robots, positive=True, integer=True)
         if n_robots > MAX_COUNT:
             raise _fail("robots.count", self.n_robots, f"is too large (at most {MAX_COUNT})")
@@ -149,8 +152,12 @@ class Scenario:
         rng = number_field("robots.range", self.range, positive=True)
         speed = number_field("robots.speed", self.speed, positive=True)
         task_xy = np.stack([x, y], axis=1)
-        arrays = {"depot": depot, "task_xy": task_xy, "demand": demand.astype(np.int64),
-                  "deadline": deadline}
+        arrays = {
+            "depot": depot,
+            "task_xy": task_xy,
+            "demand": demand.astype(np.int64),
+            "deadline": deadline,
+        }
         for key, arr in arrays.items():
             arr.flags.writeable = False
             object.__setattr__(self, key, arr)
@@ -176,12 +183,14 @@ class Scenario:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Scenario):
             return NotImplemented
-        return (np.array_equal(self.depot, other.depot)
-                and np.array_equal(self.task_xy, other.task_xy)
-                and np.array_equal(self.demand, other.demand)
-                and np.array_equal(self.deadline, other.deadline)
-                and (self.n_robots, self.capacity, self.range, self.speed)
-                == (other.n_robots, other.capacity, other.range, other.speed))
+        return (
+            np.array_equal(self.depot, other.depot)
+            and np.array_equal(self.task_xy, other.task_xy)
+            and np.array_equal(self.demand, other.demand)
+            and np.array_equal(self.deadline, other.deadline)
+            and (self.n_robots, self.capacity, self.range, self.speed)
+            == (other.n_robots, other.capacity, other.range, other.speed)
+        )
 
     __hash__ = None  # type: ignore[assignment]
 
@@ -197,8 +206,12 @@ class Scenario:
                 "demand": self.demand.tolist(),
                 "deadline": self.deadline.tolist(),
             },
-            "robots": {"count": self.n_robots, "capacity": self.capacity,
-                       "range": self.range, "speed": self.speed},
+            "robots": {
+                "count": self.n_robots,
+                "capacity": self.capacity,
+                "range": self.range,
+                "speed": self.speed,
+            },
         }
 
     @classmethod
@@ -214,11 +227,15 @@ class Scenario:
                 raise ValueError(f"{key}: missing from the scenario")
         tasks, robots = data["tasks"], data["robots"]
         if not isinstance(tasks, Mapping):
-            raise _fail("tasks", type(tasks).__name__, "must be an object with x, y, demand, "
-                        "deadline")
+            raise _fail(
+                "tasks", type(tasks).__name__, "must be an object with x, y, demand, deadline"
+            )
         if not isinstance(robots, Mapping):
-            raise _fail("robots", type(robots).__name__, "must be an object with count, "
-                        "capacity, range, speed")
+            raise _fail(
+                "robots",
+                type(robots).__name__,
+                "must be an object with count, capacity, range, speed",
+            )
         for key in ("x", "y", "demand", "deadline"):
             if key not in tasks:
                 raise ValueError(f"tasks.{key}: missing from the scenario")
@@ -231,15 +248,23 @@ class Scenario:
         x = _vector("tasks.x", tasks["x"])
         y = _vector("tasks.y", tasks["y"])
         if len(x) != len(y):
-            raise ValueError(f"tasks.y: has {len(y)} values but tasks.x has {len(x)}; "
-                             "every task list must have one value per task")
+            raise ValueError(
+                f"tasks.y: has {len(y)} values but tasks.x has {len(x)}; "
+                "every task list must have one value per task"
+            )
         if len(x) == 0:
             raise ValueError("tasks: a scenario needs at least one task")
-        return cls(depot=_vector("depot", depot), task_xy=np.stack([x, y], axis=1),
-                   demand=tasks["demand"],
-                   deadline=tasks["deadline"], n_robots=robots["count"],
-                   capacity=robots["capacity"], range=robots["range"], speed=robots["speed"],
-                   name=name)
+        return cls(
+            depot=_vector("depot", depot),
+            task_xy=np.stack([x, y], axis=1),
+            demand=tasks["demand"],
+            deadline=tasks["deadline"],
+            n_robots=robots["count"],
+            capacity=robots["capacity"],
+            range=robots["range"],
+            speed=robots["speed"],
+            name=name,
+        )
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the scenario file atomically; returns its path."""
@@ -256,11 +281,19 @@ class Scenario:
             raise ValueError(f"{path}: {exc}") from None
 
 
-def generate_scenario(n_tasks: int = 50, n_robots: int = 6, seed: int | np.random.Generator = 0,
-                      *, capacity: int = 6, range: float = 4.0, speed: float = 0.01,
-                      demand: tuple[int, int] = (1, 10),
-                      deadline: tuple[float, float] = (165.0, 550.0),
-                      area: float = 1.0, name: str = "") -> Scenario:
+def generate_scenario(
+    n_tasks: int = 50,
+    n_robots: int = 6,
+    seed: int | np.random.Generator = 0,
+    *,
+    capacity: int = 6,
+    range: float = 4.0,
+    speed: float = 0.01,
+    demand: tuple[int, int] = (1, 10),
+    deadline: tuple[float, float] = (165.0, 550.0),
+    area: float = 1.0,
+    name: str = "",
+) -> Scenario:
     """Draw one scenario of the paper's distribution (SPEC section 1), fully seeded.
 
     Args:
@@ -288,8 +321,17 @@ def generate_scenario(n_tasks: int = 50, n_robots: int = 6, seed: int | np.rando
     task_xy = rng.uniform(0.0, area, size=(n_tasks, 2))
     task_demand = rng.integers(int(lo_w), int(hi_w), endpoint=True, size=n_tasks)
     task_deadline = rng.uniform(lo_d, hi_d, size=n_tasks)
-    return Scenario(depot=depot, task_xy=task_xy, demand=task_demand, deadline=task_deadline,
-                    n_robots=n_robots, capacity=capacity, range=range, speed=speed, name=name)
+    return Scenario(
+        depot=depot,
+        task_xy=task_xy,
+        demand=task_demand,
+        deadline=task_deadline,
+        n_robots=n_robots,
+        capacity=capacity,
+        range=range,
+        speed=speed,
+        name=name,
+    )
 
 
 def load_scenarios(folder: str | os.PathLike[str]) -> list[Scenario]:

@@ -25,8 +25,7 @@ import numpy as np
 from mrta.files import read_json, write_json
 from mrta.interfaces import DEPOT, Policy, Problem
 from mrta.problems.collective_transport import CollectiveTransport
-from mrta.scenario import Scenario
-from mrta.scenario import number_field
+from mrta.scenario import Scenario, number_field
 
 TRACE_FORMAT = "mrta-trace/1"
 _RECORD_KEYS = ("time", "robot", "action", "delivered", "arrival")
@@ -99,8 +98,14 @@ class Episode:
         return write_json(path, self.to_trace())
 
 
-def run_episode(scenario: Scenario, policy: Policy, seed: int | None = 0, *,
-                problem: Problem | None = None, name: str | None = None) -> Episode:
+def run_episode(
+    scenario: Scenario,
+    policy: Policy,
+    seed: int | None = 0,
+    *,
+    problem: Problem | None = None,
+    name: str | None = None,
+) -> Episode:
     """Play ``policy`` on ``scenario`` until every robot has retired.
 
     Args:
@@ -133,10 +138,16 @@ def run_episode(scenario: Scenario, policy: Policy, seed: int | None = 0, *,
             decisions.append(record)
     wall = clock() - start
     completed = (np.flatnonzero(state.completed()) + 1).tolist()
-    return Episode(scenario=scenario, allocator=name or getattr(policy, "name", "") or
-                   type(policy).__name__, decisions=decisions, completed=completed,
-                   completion_rate=len(completed) / scenario.n_tasks,
-                   decision_times=np.asarray(times), wall_time=wall, total_reward=total_reward)
+    return Episode(
+        scenario=scenario,
+        allocator=name or getattr(policy, "name", "") or type(policy).__name__,
+        decisions=decisions,
+        completed=completed,
+        completion_rate=len(completed) / scenario.n_tasks,
+        decision_times=np.asarray(times),
+        wall_time=wall,
+        total_reward=total_reward,
+    )
 
 
 def load_trace(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -155,8 +166,9 @@ def parse_trace(data: object) -> dict[str, Any]:
     if not isinstance(data, Mapping):
         raise ValueError(f"trace: {type(data).__name__} must be a JSON object")
     if data.get("format") != TRACE_FORMAT:
-        raise ValueError(f"format: {data.get('format')!r} is not supported "
-                         f"(expected {TRACE_FORMAT!r})")
+        raise ValueError(
+            f"format: {data.get('format')!r} is not supported (expected {TRACE_FORMAT!r})"
+        )
     for key in ("scenario", "allocator", "decisions", "completed", "completion_rate"):
         if key not in data:
             raise ValueError(f"{key}: missing from the trace")
@@ -184,12 +196,16 @@ def parse_trace(data: object) -> dict[str, Any]:
                 raise ValueError(f"decisions[{k}].{key}: {value!r} must be {bound}")
     completed = data["completed"]
     if not isinstance(completed, list) or any(
-            isinstance(c, bool) or not isinstance(c, int) or not 1 <= c <= n_t
-            for c in completed):
+        isinstance(c, bool) or not isinstance(c, int) or not 1 <= c <= n_t for c in completed
+    ):
         raise ValueError(f"completed: must be a list of task numbers 1..{n_t}")
     rate = data["completion_rate"]
-    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not 0 <= rate <= 1 \
-            or rate != rate:
+    if (
+        isinstance(rate, bool)
+        or not isinstance(rate, (int, float))
+        or not 0 <= rate <= 1
+        or rate != rate
+    ):
         raise ValueError(f"completion_rate: {rate!r} must be a number in [0, 1]")
     out = dict(data)
     out["scenario"] = scenario

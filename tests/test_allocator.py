@@ -5,8 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mrta import (DEPOT, Allocator, CollectiveTransport, IncentiveModel, PluginError, Policy,
-                  generate_scenario)
+from mrta import (
+    DEPOT,
+    Allocator,
+    CollectiveTransport,
+    IncentiveModel,
+    PluginError,
+    Policy,
+    generate_scenario,
+)
 from mrta_plugins.bigmrta import ExpertIncentive
 
 
@@ -31,8 +38,9 @@ def test_forms_of_construction():
     assert Allocator(incentive=ExpertIncentive(), matcher="hungarian").name == "bigmrta"
     assert Allocator("feasrnd", seed=0).policy.name == "feasrnd"
     assert Allocator("bigmrta", alpha=100.0).incentive.alpha == 100.0
-    with pytest.raises(ValueError, match="allocator 'nope' is not installed; installed: .*"
-                       "bigmrta"):
+    with pytest.raises(
+        ValueError, match=r"allocator 'nope' is not installed; installed: .*bigmrta"
+    ):
         Allocator("nope")
     with pytest.raises(ValueError, match="exactly one"):
         Allocator()
@@ -91,12 +99,15 @@ def test_infeasible_edges_are_removed():
     assert check.completion_rate >= 0
 
 
-@pytest.mark.parametrize("bad,message", [
-    (lambda s: np.ones((1, 1)), "shape"),
-    (lambda s: np.full(s.feasible.shape, np.nan), "not finite"),
-    (lambda s: np.full(s.feasible.shape, np.inf), "not finite"),
-    (lambda s: -np.ones(s.feasible.shape), "negative"),
-])
+@pytest.mark.parametrize(
+    "bad,message",
+    [
+        (lambda s: np.ones((1, 1)), "shape"),
+        (lambda s: np.full(s.feasible.shape, np.nan), "not finite"),
+        (lambda s: np.full(s.feasible.shape, np.inf), "not finite"),
+        (lambda s: -np.ones(s.feasible.shape), "negative"),
+    ],
+)
 def test_bad_incentive_output_names_plugin_and_decision(bad, message):
     class Bad(IncentiveModel):
         name = "bad-incentive"
@@ -105,13 +116,17 @@ def test_bad_incentive_output_names_plugin_and_decision(bad, message):
             return bad(state)
 
     state = _state()
-    with pytest.raises(PluginError, match=rf"incentive 'bad-incentive', decision of robot 0 "
-                       rf"at t=0\.000 s: .*{message}"):
+    with pytest.raises(
+        PluginError,
+        match=rf"incentive 'bad-incentive', decision of robot 0 "
+        rf"at t=0\.000 s: .*{message}",
+    ):
         Allocator(incentive=Bad()).decide(state, state.robot)
 
 
-@pytest.mark.parametrize("action,message", [(99, "unknown"), (1.0, "not an int"),
-                                            (None, "not an int")])
+@pytest.mark.parametrize(
+    "action,message", [(99, "unknown"), (1.0, "not an int"), (None, "not an int")]
+)
 def test_bad_policy_action_is_refused(action, message):
     class Bad(Policy):
         name = "bad-policy"
@@ -132,7 +147,7 @@ def test_infeasible_policy_action_is_refused():
             return int(np.flatnonzero(~state.feasible[robot])[0]) + 1
 
     scenario = generate_scenario(40, 2, seed=0, deadline=(10, 200))
-    with pytest.raises(PluginError, match="policy 'infeasible'.*not feasible"):
+    with pytest.raises(PluginError, match=r"policy 'infeasible'.*not feasible"):
         Allocator(policy=Infeasible()).run(scenario)
 
 
@@ -144,7 +159,8 @@ def test_run_is_reproducible_and_seedable():
     episode = a.run(scenario)
     assert episode.policy_calls <= len(episode.decisions)
     assert episode.decision_time_total >= 0 and episode.decision_times.shape == (
-        episode.policy_calls,)
+        episode.policy_calls,
+    )
 
 
 def test_trace_round_trip(tmp_path):

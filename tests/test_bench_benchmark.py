@@ -16,8 +16,18 @@ from mrta.bench.runner import CSV_COLUMNS, TIMING_COLUMNS
 from mrta.cli import main
 from mrta.hookspecs import hookimpl
 
-TINY = ["--sizes", "20x2", "20x4", "40x4", "--count", "3", "--allocators", "bigmrta",
-        "feasrnd", "--no-progress"]
+TINY = [
+    "--sizes",
+    "20x2",
+    "20x4",
+    "40x4",
+    "--count",
+    "3",
+    "--allocators",
+    "bigmrta",
+    "feasrnd",
+    "--no-progress",
+]
 
 
 def _untimed(rows):
@@ -28,8 +38,16 @@ def _untimed(rows):
 def tiny(tmp_path_factory):
     """One tiny benchmark through the CLI, two process workers."""
     root = tmp_path_factory.mktemp("bench")
-    argv = ["benchmark", *TINY, "--scenarios", str(root / "scenarios"), "--out",
-            str(root / "out"), "--workers", "2"]
+    argv = [
+        "benchmark",
+        *TINY,
+        "--scenarios",
+        str(root / "scenarios"),
+        "--out",
+        str(root / "out"),
+        "--workers",
+        "2",
+    ]
     return root, argv
 
 
@@ -46,8 +64,11 @@ def test_tiny_grid_end_to_end(tiny, capsys):
     assert text.splitlines()[0] == ",".join(CSV_COLUMNS)
     rows = read_rows(out / "results.csv")
     assert [(r["size"], r["scenario"][-1], r["allocator"]) for r in rows[:4]] == [
-        ("20x2", "0", "bigmrta"), ("20x2", "0", "feasrnd"), ("20x2", "1", "bigmrta"),
-        ("20x2", "1", "feasrnd")]
+        ("20x2", "0", "bigmrta"),
+        ("20x2", "0", "feasrnd"),
+        ("20x2", "1", "bigmrta"),
+        ("20x2", "1", "feasrnd"),
+    ]
     assert len(rows) == 3 * 3 * 2 and {r["size"] for r in rows} == {"20x2", "20x4", "40x4"}
     # the summary
     summary = json.loads((out / "summary.json").read_text())
@@ -55,13 +76,25 @@ def test_tiny_grid_end_to_end(tiny, capsys):
     assert summary["config"]["allocators"] == ["bigmrta", "feasrnd"]
     assert len(summary["completion"]) == 6 and len(summary["tests"]) == 3
     mean = {(c["size"], c["allocator"]): c["mean"] for c in summary["completion"]}
-    by_hand = sum(r["completion_rate"] for r in rows
-                  if r["size"] == "20x4" and r["allocator"] == "feasrnd") / 3
+    by_hand = (
+        sum(
+            r["completion_rate"]
+            for r in rows
+            if r["size"] == "20x4" and r["allocator"] == "feasrnd"
+        )
+        / 3
+    )
     assert mean[("20x4", "feasrnd")] == pytest.approx(by_hand)
     # the report, its tables and linked plots
     report = (out / "report.md").read_text()
-    for needle in ("% task completion", "Paired tests", "Table I", "BiG-MRTA vs Feas-Rnd",
-                   "](completion_boxplot.png)", "](decision_time.png)"):
+    for needle in (
+        "% task completion",
+        "Paired tests",
+        "Table I",
+        "BiG-MRTA vs Feas-Rnd",
+        "](completion_boxplot.png)",
+        "](decision_time.png)",
+    ):
         assert needle in report
     for name in ("completion_boxplot.png", "decision_time.png"):
         with Image.open(out / name) as image:
@@ -79,9 +112,16 @@ def test_resume_plays_only_the_missing_rows(tiny, capsys):
         assert main(argv) == 0
     full = read_rows(out / "results.csv")
     write_rows(out / "results.csv", full[:5] + full[9:])  # rows 5..8 lost
-    config = BenchmarkConfig(sizes=(Size(20, 2), Size(20, 4), Size(40, 4)), count=3,
-                             allocators=["bigmrta", "feasrnd"], scenarios=root / "scenarios",
-                             out=out, backend="serial", resume=True, progress=False)
+    config = BenchmarkConfig(
+        sizes=(Size(20, 2), Size(20, 4), Size(40, 4)),
+        count=3,
+        allocators=["bigmrta", "feasrnd"],
+        scenarios=root / "scenarios",
+        out=out,
+        backend="serial",
+        resume=True,
+        progress=False,
+    )
     result = run_benchmark(config, echo=lambda _: None)
     assert result.episodes_run == 4
     resumed = read_rows(out / "results.csv")
@@ -106,9 +146,15 @@ def test_interrupt_saves_the_rows_done(tmp_path, monkeypatch):
         return real(job)
 
     monkeypatch.setattr(runner, "run_job", flaky)
-    config = BenchmarkConfig(sizes=(Size(10, 2),), count=4, allocators=["feasrnd"],
-                             scenarios=tmp_path / "s", out=tmp_path / "o", backend="serial",
-                             progress=False)
+    config = BenchmarkConfig(
+        sizes=(Size(10, 2),),
+        count=4,
+        allocators=["feasrnd"],
+        scenarios=tmp_path / "s",
+        out=tmp_path / "o",
+        backend="serial",
+        progress=False,
+    )
     with pytest.raises(BenchmarkInterrupted) as info:
         run_benchmark(config, echo=lambda _: None)
     assert (info.value.done, info.value.total) == (3, 4)
@@ -144,8 +190,14 @@ def with_unbuildable(monkeypatch):
 
 def test_default_allocators_skip_the_unbuildable(with_unbuildable, tmp_path):
     lines = []
-    config = BenchmarkConfig(sizes=(Size(10, 2),), count=2, scenarios=tmp_path / "s",
-                             out=tmp_path / "o", backend="serial", progress=False)
+    config = BenchmarkConfig(
+        sizes=(Size(10, 2),),
+        count=2,
+        scenarios=tmp_path / "s",
+        out=tmp_path / "o",
+        backend="serial",
+        progress=False,
+    )
     result = run_benchmark(config, echo=lines.append)
     assert result.allocators == ["bigmrta", "feasrnd"]
     assert result.skipped == {"needs-checkpoint": "checkpoint: none given"}
@@ -154,11 +206,25 @@ def test_default_allocators_skip_the_unbuildable(with_unbuildable, tmp_path):
 
 
 def test_requested_unbuildable_allocator_is_an_error(with_unbuildable, tmp_path, capsys):
-    argv = ["benchmark", "--sizes", "10x2", "--count", "1", "--allocators", "needs-checkpoint",
-            "--scenarios", str(tmp_path / "s"), "--out", str(tmp_path / "o"), "--no-progress"]
+    argv = [
+        "benchmark",
+        "--sizes",
+        "10x2",
+        "--count",
+        "1",
+        "--allocators",
+        "needs-checkpoint",
+        "--scenarios",
+        str(tmp_path / "s"),
+        "--out",
+        str(tmp_path / "o"),
+        "--no-progress",
+    ]
     assert main(argv) == 2
-    assert "allocator 'needs-checkpoint' cannot be built: checkpoint: none given" in \
-        capsys.readouterr().err
+    assert (
+        "allocator 'needs-checkpoint' cannot be built: checkpoint: none given"
+        in capsys.readouterr().err
+    )
     assert main([*argv[:6], "no-such-allocator", *argv[7:]]) == 2
     assert "'no-such-allocator' is not installed" in capsys.readouterr().err
 
@@ -178,8 +244,19 @@ def test_quick_and_option_parsing(monkeypatch, tmp_path):
 
     monkeypatch.setattr(bench_module, "run_benchmark", fake)
     monkeypatch.setattr("mrta.bench.run_benchmark", fake)
-    assert main(["benchmark", "--quick", "--option", "bigmrta.alpha=300",
-                 "--option", "bigcam.checkpoint=runs/x.zip"]) == 2
+    assert (
+        main(
+            [
+                "benchmark",
+                "--quick",
+                "--option",
+                "bigmrta.alpha=300",
+                "--option",
+                "bigcam.checkpoint=runs/x.zip",
+            ]
+        )
+        == 2
+    )
     config = seen["config"]
     assert [s.label for s in config.sizes] == ["50x6", "50x12", "100x12", "100x24"]
     assert config.count == 10 and str(config.out) == "results/quick"

@@ -5,14 +5,29 @@ from __future__ import annotations
 import pytest
 
 from mrta import generate_scenario
-from mrta.bench.grid import (PAPER_SIZES, QUICK_SIZES, Size, episode_seed, scale_factors,
-                             scenario_name, scenario_set)
+from mrta.bench.grid import (
+    PAPER_SIZES,
+    QUICK_SIZES,
+    Size,
+    episode_seed,
+    scale_factors,
+    scenario_name,
+    scenario_set,
+)
 from mrta.scenario import Scenario
 
 
 def test_paper_sizes_follow_the_scale_factors():
-    assert [s.label for s in PAPER_SIZES] == ["50x6", "50x12", "100x12", "100x24", "250x30",
-                                              "250x60", "500x60", "500x120"]
+    assert [s.label for s in PAPER_SIZES] == [
+        "50x6",
+        "50x12",
+        "100x12",
+        "100x24",
+        "250x30",
+        "250x60",
+        "500x60",
+        "500x120",
+    ]
     for size in PAPER_SIZES:
         s_t, s_r = scale_factors(size)
         assert s_t in (1, 2, 5, 10) and s_r in (1, 2)
@@ -20,8 +35,9 @@ def test_paper_sizes_follow_the_scale_factors():
     assert set(QUICK_SIZES) <= set(PAPER_SIZES)
 
 
-@pytest.mark.parametrize("text, size", [("50x6", Size(50, 6)), ("100/24", Size(100, 24)),
-                                        ("7X3", Size(7, 3))])
+@pytest.mark.parametrize(
+    "text, size", [("50x6", Size(50, 6)), ("100/24", Size(100, 24)), ("7X3", Size(7, 3))]
+)
 def test_size_parse(text, size):
     assert Size.parse(text) == size and Size.parse(size.label) == size
 
@@ -47,14 +63,19 @@ def test_scenario_set_is_written_once_like_mrta_generate(tmp_path):
     again = scenario_set(tmp_path, size, 2, base_seed=5)
     assert [r.name for r, _ in again] == [r.name for r, _ in first[:2]]
     assert [f.stat().st_mtime_ns for f in files] == stamps
-    assert all(a == b for (_, a), (_, b) in zip(again, first))
+    assert all(a == b for (_, a), (_, b) in zip(again, first, strict=False))
 
 
 def test_scenario_set_reuses_edited_files_and_checks_their_size(tmp_path):
     size = Size(10, 2)
-    (ref, scenario), = scenario_set(tmp_path, size, 1)
-    Scenario(depot=scenario.depot, task_xy=scenario.task_xy, demand=scenario.demand,
-             deadline=scenario.deadline, n_robots=4).save(ref.path)
+    ((ref, scenario),) = scenario_set(tmp_path, size, 1)
+    Scenario(
+        depot=scenario.depot,
+        task_xy=scenario.task_xy,
+        demand=scenario.demand,
+        deadline=scenario.deadline,
+        n_robots=4,
+    ).save(ref.path)
     with pytest.raises(ValueError, match="expected 10 / 2"):
         scenario_set(tmp_path, size, 1)
 

@@ -19,15 +19,19 @@ def jobs(tmp_path_factory):
     out = []
     for size in (Size(15, 2), Size(15, 4)):
         for ref, scenario in scenario_set(folder, size, 2):
-            out += [Job(size.label, ref.name, scenario.to_dict(), m, "{}", ref.episode_seed)
-                    for m in ALLOCATORS]
+            out += [
+                Job(size.label, ref.name, scenario.to_dict(), m, "{}", ref.episode_seed)
+                for m in ALLOCATORS
+            ]
     return out
 
 
 def _untimed(rows):
     """Rows sorted by key, timing columns dropped: what must agree across backends."""
-    return sorted(({k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows),
-                  key=lambda r: (r["size"], r["scenario"], r["allocator"]))
+    return sorted(
+        ({k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows),
+        key=lambda r: (r["size"], r["scenario"], r["allocator"]),
+    )
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +41,7 @@ def serial_rows(jobs):
 
 def test_rows_have_the_csv_columns(serial_rows, jobs):
     assert len(serial_rows) == len(jobs)
-    for row, job in zip(serial_rows, jobs):
+    for row, job in zip(serial_rows, jobs, strict=False):
         assert tuple(row) == CSV_COLUMNS
         assert (row["size"], row["scenario"], row["allocator"]) == job.key
         assert 0.0 <= row["completion_rate"] <= 1.0
@@ -51,8 +55,10 @@ def test_same_seeds_same_rows(serial_rows, jobs):
 
 def test_feasrnd_depends_on_the_episode_seed(jobs):
     job = next(j for j in jobs if j.allocator == "feasrnd")
-    rows = [run_job(Job(job.size, job.scenario_name, job.scenario, job.allocator, "{}", seed))
-            for seed in range(6)]
+    rows = [
+        run_job(Job(job.size, job.scenario_name, job.scenario, job.allocator, "{}", seed))
+        for seed in range(6)
+    ]
     assert len({(r["completion_rate"], r["decisions"]) for r in rows}) > 1
 
 
@@ -60,14 +66,15 @@ def test_process_backend_agrees_with_serial(serial_rows, jobs):
     assert _untimed(execute(jobs, "process", workers=2)) == _untimed(serial_rows)
 
 
-@pytest.mark.skipif(os.environ.get("MRTA_TEST_RAY", "1") == "0",
-                    reason="MRTA_TEST_RAY=0: Ray backend test switched off")
+@pytest.mark.skipif(
+    os.environ.get("MRTA_TEST_RAY", "1") == "0",
+    reason="MRTA_TEST_RAY=0: Ray backend test switched off",
+)
 def test_ray_backend_agrees_with_serial(serial_rows, jobs):
     ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'mrta[ray]')")
     import logging
 
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False,
-             logging_level=logging.ERROR)
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR)
     try:
         assert _untimed(execute(jobs, "ray")) == _untimed(serial_rows)
         job = jobs[0]
@@ -118,11 +125,14 @@ def test_csv_round_trip(serial_rows, tmp_path):
     assert format_rows(serial_rows) == path.read_text()
 
 
-@pytest.mark.parametrize("text, match", [
-    ("a,b\n", "header"),
-    (",".join(CSV_COLUMNS) + "\n10x2,10,2,s,bigmrta\n", "line 2: 5 values"),
-    (",".join(CSV_COLUMNS) + "\n10x2,10,2,s,bigmrta,nan,1,0.1,0.1,1,3\n", "completion_rate"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("a,b\n", "header"),
+        (",".join(CSV_COLUMNS) + "\n10x2,10,2,s,bigmrta\n", "line 2: 5 values"),
+        (",".join(CSV_COLUMNS) + "\n10x2,10,2,s,bigmrta,nan,1,0.1,0.1,1,3\n", "completion_rate"),
+    ],
+)
 def test_bad_csv_is_refused(tmp_path, text, match):
     path = tmp_path / "results.csv"
     path.write_text(text)

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 from scipy import stats as sst
 
-from mrta.bench.stats import (completion_stats, describe, paired_tests, pairwise_tests,
-                              timing_stats)
+from mrta.bench.stats import completion_stats, describe, paired_tests, pairwise_tests, timing_stats
 
 
 def test_describe_by_hand():
@@ -79,10 +78,18 @@ def _rows():
     rows = []
     for k, (x, y) in enumerate([(0.5, 0.3), (0.6, 0.4), (0.7, 0.2)]):
         for m, v, t in (("A", x, 0.2), ("B", y, 0.01)):
-            rows.append({"size": "10x2", "scenario": f"s{k}", "allocator": m,
-                         "completion_rate": v, "decision_time_total_s": t * (k + 1),
-                         "decision_time_mean_s": t / 10, "decisions": 10 + k,
-                         "policy_calls": 8})
+            rows.append(
+                {
+                    "size": "10x2",
+                    "scenario": f"s{k}",
+                    "allocator": m,
+                    "completion_rate": v,
+                    "decision_time_total_s": t * (k + 1),
+                    "decision_time_mean_s": t / 10,
+                    "decisions": 10 + k,
+                    "policy_calls": 8,
+                }
+            )
     return rows
 
 
@@ -94,7 +101,7 @@ def test_tables_from_rows():
     (test,) = pairwise_tests(rows, ["10x2"], ["A", "B"])
     assert (test["a"], test["b"], test["n"]) == ("A", "B", 3)
     assert test["mean_diff"] == pytest.approx(0.3)
-    assert test["t_pvalue"] == pytest.approx(sst.ttest_rel([.5, .6, .7], [.3, .4, .2]).pvalue)
+    assert test["t_pvalue"] == pytest.approx(sst.ttest_rel([0.5, 0.6, 0.7], [0.3, 0.4, 0.2]).pvalue)
     timing = {t["allocator"]: t for t in timing_stats(rows, ["10x2"], ["A", "B"])}
     assert timing["A"]["total_s"] == pytest.approx(0.4)  # (0.2 + 0.4 + 0.6) / 3
     assert timing["B"]["per_decision_s"] == pytest.approx(0.001)

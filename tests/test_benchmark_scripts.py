@@ -22,9 +22,27 @@ def load(name: str):
 
 def test_decision_time_runs_each_incentive_allocator_once_per_matcher(tmp_path, capsys):
     bench = load("decision_time")
-    assert bench.main(["--sizes", "20/3", "--scenarios", "1", "--allocators", "bigmrta",
-                       "feasrnd", "--matchers", "hungarian", "scipy", "dynamic",
-                       "--no-simulator", "--out", str(tmp_path)]) == 0
+    assert (
+        bench.main(
+            [
+                "--sizes",
+                "20/3",
+                "--scenarios",
+                "1",
+                "--allocators",
+                "bigmrta",
+                "feasrnd",
+                "--matchers",
+                "hungarian",
+                "scipy",
+                "dynamic",
+                "--no-simulator",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     with open(tmp_path / "decision_time.csv", newline="") as f:
         rows = [r for r in csv.DictReader(f) if r.get("allocator")]

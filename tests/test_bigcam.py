@@ -11,7 +11,6 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from decision_states import random_states
-from mrta_plugins.bigcam.incentive import BiGCAMIncentive
 
 from mrta import (
     Allocator,
@@ -27,22 +26,29 @@ from mrta.nn.inputs import (
 )
 from mrta.rl.checkpoint import model_checkpoint, save_checkpoint
 from mrta.rl.envs import TrainingEnv
+from mrta_plugins.bigcam.incentive import BiGCAMIncentive
 
 torch.set_num_threads(1)
 
 
-def _permute(x: ModelInputs, tasks: torch.Tensor | None = None,
-             robots: torch.Tensor | None = None) -> ModelInputs:
+def _permute(
+    x: ModelInputs, tasks: torch.Tensor | None = None, robots: torch.Tensor | None = None
+) -> ModelInputs:
     if tasks is not None:
-        x = x._replace(task_features=x.task_features[:, tasks], task_mask=x.task_mask[:, tasks],
-                       bigraph_mask=x.bigraph_mask[:, :, tasks],
-                       action_mask=torch.cat([x.action_mask[:, :1],
-                                              x.action_mask[:, 1:][:, tasks]], 1))
+        x = x._replace(
+            task_features=x.task_features[:, tasks],
+            task_mask=x.task_mask[:, tasks],
+            bigraph_mask=x.bigraph_mask[:, :, tasks],
+            action_mask=torch.cat([x.action_mask[:, :1], x.action_mask[:, 1:][:, tasks]], 1),
+        )
     if robots is not None:
         inverse = torch.argsort(robots)
-        x = x._replace(robot_features=x.robot_features[:, robots],
-                       robot_mask=x.robot_mask[:, robots], bigraph_mask=x.bigraph_mask[:, robots],
-                       robot=inverse[x.robot])
+        x = x._replace(
+            robot_features=x.robot_features[:, robots],
+            robot_mask=x.robot_mask[:, robots],
+            bigraph_mask=x.bigraph_mask[:, robots],
+            robot=inverse[x.robot],
+        )
     return x
 
 
@@ -68,7 +74,7 @@ def test_shapes_and_weights(net: BiGCAMNet, n_tasks: int, n_robots: int) -> None
         w = inc.weights(state)
         assert w.shape == (n_robots, n_tasks) and np.isfinite(w).all()
         assert (w[state.feasible] > 0).all() and (w[~state.feasible] == 0).all()
-        np.testing.assert_allclose(w[edges], np.exp(mu + sigma ** 2 / 2)[edges], rtol=1e-6)
+        np.testing.assert_allclose(w[edges], np.exp(mu + sigma**2 / 2)[edges], rtol=1e-6)
 
 
 def test_log_prob_and_entropy_equal_torch_distributions() -> None:
@@ -91,8 +97,9 @@ def test_sb3_policy_log_prob_matches_its_samples(net: BiGCAMNet) -> None:
     from mrta.rl.policies import BiGCAMPolicy
 
     env = TrainingEnv(20, 4, action="bigraph")
-    policy = BiGCAMPolicy(env.observation_space, env.action_space, lambda _: 1e-4,
-                          arch=dict(net.arch))
+    policy = BiGCAMPolicy(
+        env.observation_space, env.action_space, lambda _: 1e-4, arch=dict(net.arch)
+    )
     policy.net.load_state_dict(net.state_dict())
     obs, _ = env.reset(seed=0)
     batch = {k: torch.as_tensor(v).unsqueeze(0) for k, v in obs.items()}
@@ -110,15 +117,21 @@ def test_sb3_policy_log_prob_matches_its_samples(net: BiGCAMNet) -> None:
     assert torch.all(actions.view(mu.shape)[~edges] == 0)
     with torch.no_grad():
         greedy, _, _ = policy(batch, deterministic=True)
-    torch.testing.assert_close(greedy.view(mu.shape)[edges], (mu + sigma ** 2 / 2)[edges])
+    torch.testing.assert_close(greedy.view(mu.shape)[edges], (mu + sigma**2 / 2)[edges])
 
 
 def test_epsilon_greedy_mixes_samples_and_means(net: BiGCAMNet) -> None:
     from mrta.rl.policies import BiGCAMPolicy
 
     env = TrainingEnv(30, 6, action="bigraph")
-    policy = BiGCAMPolicy(env.observation_space, env.action_space, lambda _: 1e-4,
-                          arch=dict(net.arch), exploration="epsilon", epsilon=0.2)
+    policy = BiGCAMPolicy(
+        env.observation_space,
+        env.action_space,
+        lambda _: 1e-4,
+        arch=dict(net.arch),
+        exploration="epsilon",
+        epsilon=0.2,
+    )
     policy.net.load_state_dict(net.state_dict())
     obs, _ = env.reset(seed=0)
     batch = {k: torch.as_tensor(v).unsqueeze(0) for k, v in obs.items()}
@@ -130,14 +143,18 @@ def test_epsilon_greedy_mixes_samples_and_means(net: BiGCAMNet) -> None:
     sampled = (actions[0] != greedy[0])[edges].float().mean().item()
     assert 0.05 < sampled < 0.4  # about epsilon = 0.2 of the edges are sampled
     with pytest.raises(ValueError, match="exploration"):
-        BiGCAMPolicy(env.observation_space, env.action_space, lambda _: 1e-4,
-                     exploration="boltzmann")
+        BiGCAMPolicy(
+            env.observation_space, env.action_space, lambda _: 1e-4, exploration="boltzmann"
+        )
 
 
 def test_never_an_infeasible_choice_over_1000_states(model_path: Path) -> None:
-    allocators = [Allocator("bigcam", checkpoint=str(model_path), check=True),
-                  Allocator("bigcam", checkpoint=str(model_path), bigraph="nearest", peers=2,
-                            tasks=10, check=True)]
+    allocators = [
+        Allocator("bigcam", checkpoint=str(model_path), check=True),
+        Allocator(
+            "bigcam", checkpoint=str(model_path), bigraph="nearest", peers=2, tasks=10, check=True
+        ),
+    ]
     n = 0
     for size in [(50, 6), (20, 3), (80, 12)]:
         for k, (state, robot) in enumerate(random_states(*size, count=334, seed=size[0])):
@@ -210,8 +227,9 @@ def test_plugin_weights_equal_the_sb3_policys_deterministic_action(net: BiGCAMNe
     from mrta.rl.policies import BiGCAMPolicy
 
     env = TrainingEnv(25, 4, action="bigraph")
-    policy = BiGCAMPolicy(env.observation_space, env.action_space, lambda _: 1e-4,
-                          arch=dict(net.arch))
+    policy = BiGCAMPolicy(
+        env.observation_space, env.action_space, lambda _: 1e-4, arch=dict(net.arch)
+    )
     policy.net.load_state_dict(net.state_dict())
     inc = BiGCAMIncentive(network=net)
     obs, _ = env.reset(seed=5)

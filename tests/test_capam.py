@@ -10,13 +10,13 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from decision_states import random_states
-from mrta_plugins.capam.policy import CapAMPolicy
 
 from mrta import Allocator, generate_scenario
 from mrta.nn.capam import CapAMNet
 from mrta.nn.inputs import ModelInputs, from_observation, from_state
 from mrta.rl.checkpoint import model_checkpoint, save_checkpoint
 from mrta.rl.envs import TrainingEnv
+from mrta_plugins.capam.policy import CapAMPolicy
 
 torch.set_num_threads(1)
 
@@ -56,18 +56,24 @@ def test_never_an_infeasible_choice_over_1000_states(model_path: Path) -> None:
     assert n >= 1000
 
 
-def _permute(x: ModelInputs, tasks: torch.Tensor | None = None,
-             robots: torch.Tensor | None = None) -> ModelInputs:
+def _permute(
+    x: ModelInputs, tasks: torch.Tensor | None = None, robots: torch.Tensor | None = None
+) -> ModelInputs:
     if tasks is not None:
-        x = x._replace(task_features=x.task_features[:, tasks], task_mask=x.task_mask[:, tasks],
-                       bigraph_mask=x.bigraph_mask[:, :, tasks],
-                       action_mask=torch.cat([x.action_mask[:, :1],
-                                              x.action_mask[:, 1:][:, tasks]], 1))
+        x = x._replace(
+            task_features=x.task_features[:, tasks],
+            task_mask=x.task_mask[:, tasks],
+            bigraph_mask=x.bigraph_mask[:, :, tasks],
+            action_mask=torch.cat([x.action_mask[:, :1], x.action_mask[:, 1:][:, tasks]], 1),
+        )
     if robots is not None:
         inverse = torch.argsort(robots)
-        x = x._replace(robot_features=x.robot_features[:, robots],
-                       robot_mask=x.robot_mask[:, robots], bigraph_mask=x.bigraph_mask[:, robots],
-                       robot=inverse[x.robot])
+        x = x._replace(
+            robot_features=x.robot_features[:, robots],
+            robot_mask=x.robot_mask[:, robots],
+            bigraph_mask=x.bigraph_mask[:, robots],
+            robot=inverse[x.robot],
+        )
     return x
 
 
@@ -99,18 +105,17 @@ def test_padded_batch_equals_single_states(net: CapAMNet) -> None:
         for i, e in enumerate((env, small)):
             alone = CapAMPolicy(network=net).log_probs(e.state, e.state.robot)
             n = e.state.n_tasks
-            got = logp[i, :n + 1].double().numpy()
+            got = logp[i, : n + 1].double().numpy()
             finite = np.isfinite(alone)
             np.testing.assert_allclose(got[finite], alone[finite], rtol=1e-5, atol=1e-5)
-            assert torch.isneginf(logp[i, n + 1:]).all()
+            assert torch.isneginf(logp[i, n + 1 :]).all()
 
 
 def test_plugin_decides_as_the_trained_sb3_policy(net: CapAMNet) -> None:
     from mrta.rl.policies import CapAMPolicy as SB3CapAM
 
     env = TrainingEnv(25, 4)
-    policy = SB3CapAM(env.observation_space, env.action_space, lambda _: 1e-4,
-                      arch=dict(net.arch))
+    policy = SB3CapAM(env.observation_space, env.action_space, lambda _: 1e-4, arch=dict(net.arch))
     policy.net.load_state_dict(net.state_dict())
     plugin = CapAMPolicy(network=net)
     obs, _ = env.reset(seed=4)

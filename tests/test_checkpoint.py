@@ -35,8 +35,9 @@ torch.set_num_threads(1)
 @pytest.fixture()
 def capam_file(tmp_path: Path) -> Path:
     torch.manual_seed(0)
-    return save_checkpoint(tmp_path / "capam.pt",
-                           model_checkpoint(CapAMNet(hidden=16, heads=4), {"steps": 7}))
+    return save_checkpoint(
+        tmp_path / "capam.pt", model_checkpoint(CapAMNet(hidden=16, heads=4), {"steps": 7})
+    )
 
 
 def _state():
@@ -55,19 +56,23 @@ def test_round_trip_gives_the_same_network(tmp_path: Path, cls: type) -> None:
     assert data.arch == net.arch and data.training["steps"] == 123 and data.resume is None
     x = from_state(_state())
     with torch.no_grad():
-        for a, b in zip(net(x), loaded(x)):
+        for a, b in zip(net(x), loaded(x), strict=False):
             assert torch.equal(a, b)
     assert not list(tmp_path.glob(".*.tmp"))  # written atomically, no temporary left
 
 
 def test_extra_tensors_and_resume_state_round_trip(tmp_path: Path) -> None:
     net = CapAMNet(hidden=8, heads=2)
-    extra = {"optimizer.state.0.step": torch.tensor(3.0), "rng.torch": torch.get_rng_state(),
-             "rng.numpy_keys": torch.arange(5)}
-    c = Checkpoint("capam", net.arch, net.state_dict(), {"a": 1}, {"num_timesteps": 9,
-                                                                   "big": 2 ** 100}, extra)
+    extra = {
+        "optimizer.state.0.step": torch.tensor(3.0),
+        "rng.torch": torch.get_rng_state(),
+        "rng.numpy_keys": torch.arange(5),
+    }
+    c = Checkpoint(
+        "capam", net.arch, net.state_dict(), {"a": 1}, {"num_timesteps": 9, "big": 2**100}, extra
+    )
     back = load_checkpoint(save_checkpoint(tmp_path / "r.pt", c))
-    assert back.resume == {"num_timesteps": 9, "big": 2 ** 100}
+    assert back.resume == {"num_timesteps": 9, "big": 2**100}
     assert set(back.tensors) == set(extra)
     assert torch.equal(back.tensors["rng.torch"], extra["rng.torch"])
 
@@ -156,23 +161,24 @@ def test_incompatible_models_and_architectures(tmp_path: Path, capam_file: Path)
         save_checkpoint(tmp_path / "x.pt", Checkpoint("gpt", {}, {}))
 
 
-def test_resolve_checkpoint_paths_folders_and_shipped_names(tmp_path: Path, capam_file: Path,
-                                                            monkeypatch: pytest.MonkeyPatch
-                                                            ) -> None:
+def test_resolve_checkpoint_paths_folders_and_shipped_names(
+    tmp_path: Path, capam_file: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     assert resolve_checkpoint("capam", capam_file) == capam_file
     run = tmp_path / "run"
     run.mkdir()
-    with pytest.raises(ValueError, match="no model.pt"):
+    with pytest.raises(ValueError, match=r"no model.pt"):
         resolve_checkpoint("capam", run)
     (run / "model.pt").write_bytes(capam_file.read_bytes())
     assert resolve_checkpoint("capam", run) == run / "model.pt"
     monkeypatch.setattr(ckpt, "shipped_models", lambda model: {})
-    with pytest.raises(ValueError, match="no trained model is shipped.*mrta train capam"):
+    with pytest.raises(ValueError, match=r"no trained model is shipped.*mrta train capam"):
         resolve_checkpoint("capam", None)
     with pytest.raises(ValueError, match="neither a file nor a shipped model"):
         resolve_checkpoint("capam", "nonexistent-name")
-    monkeypatch.setattr(ckpt, "shipped_models", lambda model: {"default": capam_file,
-                                                               "small": capam_file})
+    monkeypatch.setattr(
+        ckpt, "shipped_models", lambda model: {"default": capam_file, "small": capam_file}
+    )
     assert resolve_checkpoint("capam", None) == capam_file
     assert resolve_checkpoint("capam", "small") == capam_file
     # A shipped default is a drop-in: the plugin loads it with no option.

@@ -5,25 +5,61 @@ from __future__ import annotations
 import json
 
 import pytest
+from tracecheck import check_trace
 
 from mrta import Scenario, load_trace
 from mrta.cli import main
-from tracecheck import check_trace
 
 
 def test_generate_then_run_with_trace(tmp_path, capsys):
-    assert main(["generate", "--tasks", "30", "--robots", "4", "--seed", "2", "--count", "3",
-                 "--out", str(tmp_path / "sc"), "--capacity", "4", "--range", "3"]) == 0
+    assert (
+        main(
+            [
+                "generate",
+                "--tasks",
+                "30",
+                "--robots",
+                "4",
+                "--seed",
+                "2",
+                "--count",
+                "3",
+                "--out",
+                str(tmp_path / "sc"),
+                "--capacity",
+                "4",
+                "--range",
+                "3",
+            ]
+        )
+        == 0
+    )
     files = sorted((tmp_path / "sc").glob("*.json"))
     assert len(files) == 3
     scenario = Scenario.load(files[0])
     assert (scenario.n_tasks, scenario.n_robots, scenario.capacity, scenario.range) == (
-        30, 4, 4, 3.0)
+        30,
+        4,
+        4,
+        3.0,
+    )
     for allocator in ("bigmrta", "feasrnd"):
         trace_path = tmp_path / f"{allocator}.json"
         capsys.readouterr()
-        assert main(["run", "--allocator", allocator, "--scenario", str(files[1]), "--trace",
-                     str(trace_path)]) == 0
+        assert (
+            main(
+                [
+                    "run",
+                    "--allocator",
+                    allocator,
+                    "--scenario",
+                    str(files[1]),
+                    "--trace",
+                    str(trace_path),
+                ]
+            )
+            == 0
+        )
         out = capsys.readouterr().out
         assert "completion rate" in out and "per decision" in out
         trace = load_trace(trace_path)
@@ -32,11 +68,31 @@ def test_generate_then_run_with_trace(tmp_path, capsys):
 
 
 def test_run_json(capsys):
-    assert main(["run", "--allocator", "bigmrta", "--tasks", "50", "--robots", "6", "--seed",
-                 "0", "--json"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "--allocator",
+                "bigmrta",
+                "--tasks",
+                "50",
+                "--robots",
+                "6",
+                "--seed",
+                "0",
+                "--json",
+            ]
+        )
+        == 0
+    )
     result = json.loads(capsys.readouterr().out)
-    assert {"allocator", "completion_rate", "decisions", "decision_time_total_s",
-            "decision_time_mean_s"} <= set(result)
+    assert {
+        "allocator",
+        "completion_rate",
+        "decisions",
+        "decision_time_total_s",
+        "decision_time_mean_s",
+    } <= set(result)
     assert result["allocator"] == "bigmrta" and 0 <= result["completion_rate"] <= 1
 
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tracecheck import check_trace
 
 from mrta import DEPOT, Allocator, CollectiveTransport, Policy, generate_scenario, run_episode
 from mrta.simulate import parse_trace
-from tracecheck import check_trace
 
 
 class RandomWithDepot(Policy):
@@ -27,12 +27,16 @@ class RandomWithDepot(Policy):
 
 scenarios = st.builds(
     lambda n_t, n_r, seed, cap, rng, dl, speed: generate_scenario(
-        n_t, n_r, seed, capacity=cap, range=rng, deadline=dl, speed=speed),
-    n_t=st.integers(1, 60), n_r=st.integers(1, 12), seed=st.integers(0, 2**31),
+        n_t, n_r, seed, capacity=cap, range=rng, deadline=dl, speed=speed
+    ),
+    n_t=st.integers(1, 60),
+    n_r=st.integers(1, 12),
+    seed=st.integers(0, 2**31),
     cap=st.sampled_from([1, 2, 6, 10]),
     rng=st.sampled_from([0.3, 1.0, 1.5, 4.0]),  # 0.3 km and 1 km are too short for many tasks
     dl=st.sampled_from([(165.0, 550.0), (1.0, 20.0), (5.0, 600.0)]),  # (1, 20) s: no trip fits
-    speed=st.sampled_from([0.01, 0.05]))
+    speed=st.sampled_from([0.01, 0.05]),
+)
 
 
 def policies():
@@ -61,8 +65,7 @@ def test_same_seed_same_trace(scenario, seed):
 
 def test_different_seeds_differ_for_random_policy():
     scenario = generate_scenario(50, 6, seed=1)
-    traces = {str(run_episode(scenario, Allocator("feasrnd"), seed=s).decisions)
-              for s in range(5)}
+    traces = {str(run_episode(scenario, Allocator("feasrnd"), seed=s).decisions) for s in range(5)}
     assert len(traces) > 1
 
 
@@ -104,7 +107,7 @@ def test_infeasible_and_unknown_actions_are_refused(small_scenario):
     problem = CollectiveTransport()
     state = problem.reset(small_scenario)
     robot = problem.next_robot(state)
-    with pytest.raises(ValueError, match="not 0 .depot. or a task"):
+    with pytest.raises(ValueError, match=r"not 0 .depot. or a task"):
         problem.step(state, robot, small_scenario.n_tasks + 1)
     with pytest.raises(ValueError, match="must be an int"):
         problem.step(state, robot, 1.5)
@@ -120,8 +123,9 @@ def test_deadline_feasibility_is_exact():
     scenario = generate_scenario(30, 3, seed=5)
     state = CollectiveTransport().reset(scenario)
     d = scenario.distances()
-    expected = (d[0, 1:] / scenario.speed <= scenario.deadline) & \
-        (d[0, 1:] + d[1:, 0] <= scenario.range)
+    expected = (d[0, 1:] / scenario.speed <= scenario.deadline) & (
+        d[0, 1:] + d[1:, 0] <= scenario.range
+    )
     assert (state.feasible == expected[None, :]).all()
 
 

@@ -20,7 +20,7 @@ def test_registered_and_passes_check_env():
 
 def test_padded_shapes_and_masks():
     env = CollectiveTransportEnv(10, 2, max_tasks=16, max_robots=4)
-    obs, info = env.reset(seed=0)
+    obs, _ = env.reset(seed=0)
     assert obs["task_features"].shape == (16, 4) and obs["robot_features"].shape == (4, 5)
     assert obs["task_adjacency"].shape == (16, 16) and obs["bigraph_mask"].shape == (4, 16)
     assert obs["task_mask"].sum() == 10 and obs["robot_mask"].sum() == 2

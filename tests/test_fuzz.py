@@ -5,6 +5,7 @@ The counts here are what docs/reliability.md reports; ``FUZZ_EXAMPLES`` scales t
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
 import os
@@ -19,19 +20,33 @@ from mrta.simulate import parse_trace
 N = int(os.environ.get("FUZZ_EXAMPLES", "1500"))
 
 json_values = st.recursive(
-    st.none() | st.booleans() | st.integers(-10**30, 10**30)
-    | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=8),
-    lambda children: st.lists(children, max_size=6)
-    | st.dictionaries(st.text(max_size=8), children, max_size=6),
-    max_leaves=30)
+    st.none()
+    | st.booleans()
+    | st.integers(-(10**30), 10**30)
+    | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=8),
+    lambda children: (
+        st.lists(children, max_size=6) | st.dictionaries(st.text(max_size=8), children, max_size=6)
+    ),
+    max_leaves=30,
+)
 
 VALID_SCENARIO = generate_scenario(6, 2, seed=0).to_dict()
 VALID_TRACE = Allocator("bigmrta").run(generate_scenario(6, 2, seed=0)).to_trace()
 
 weird = st.one_of(
-    json_values, st.just([]), st.just({}), st.just(""), st.just(10**400 // 10**200),
-    st.just(1e308), st.just(-1e308), st.just(float("nan")), st.just(True),
-    st.lists(st.floats(), max_size=4), st.just([[[[[[1]]]]]]))
+    json_values,
+    st.just([]),
+    st.just({}),
+    st.just(""),
+    st.just(10**400 // 10**200),
+    st.just(1e308),
+    st.just(-1e308),
+    st.just(float("nan")),
+    st.just(True),
+    st.lists(st.floats(), max_size=4),
+    st.just([[[[[[1]]]]]]),
+)
 
 
 def _paths(node, prefix=()):
@@ -39,10 +54,10 @@ def _paths(node, prefix=()):
     yield prefix
     if isinstance(node, dict):
         for key, value in node.items():
-            yield from _paths(value, prefix + (key,))
+            yield from _paths(value, (*prefix, key))
     elif isinstance(node, list):
         for i, value in enumerate(node[:3]):
-            yield from _paths(value, prefix + (i,))
+            yield from _paths(value, (*prefix, i))
 
 
 SCENARIO_PATHS = list(_paths(VALID_SCENARIO))[1:]
@@ -59,10 +74,8 @@ def _replace(doc, path, value):
 
 
 def _only_value_errors(call, *args):
-    try:
+    with contextlib.suppress(ValueError):  # the one allowed failure
         call(*args)
-    except ValueError:
-        pass  # the one allowed failure
 
 
 @settings(max_examples=N)
@@ -90,8 +103,7 @@ def test_mutated_traces(path, value):
 
 
 @settings(max_examples=N)
-@given(text=st.text(max_size=200) | st.binary(max_size=200).map(
-    lambda b: b.decode("latin-1")))
+@given(text=st.text(max_size=200) | st.binary(max_size=200).map(lambda b: b.decode("latin-1")))
 def test_random_text_as_json(text):
     _only_value_errors(loads, text)
 

@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
-from mrta_plugins.matchers import DynamicMatcher, HungarianMatcher, ScipyMatcher
 
 from mrta import Allocator, generate_scenario
 from mrta.plugins import create
+from mrta_plugins.matchers import DynamicMatcher, HungarianMatcher, ScipyMatcher
 
 EXACT = ("hungarian", "scipy", "dynamic", "networkx")
 
@@ -24,8 +24,9 @@ def brute_force(weights: np.ndarray) -> float:
     best = 0.0
     options = list(range(n_t)) + [None] * n_r
     for choice in itertools.permutations(options, n_r):
-        total = sum(weights[r, i] for r, i in enumerate(choice)
-                    if i is not None and weights[r, i] > 0)
+        total = sum(
+            weights[r, i] for r, i in enumerate(choice) if i is not None and weights[r, i] > 0
+        )
         best = max(best, total)
     return best
 
@@ -39,8 +40,10 @@ def total(weights: np.ndarray, assignment: np.ndarray) -> float:
 
 
 matrices = st.tuples(st.integers(1, 4), st.integers(1, 5)).flatmap(
-    lambda shape: hnp.arrays(np.float64, shape, elements=st.one_of(
-        st.just(0.0), st.floats(0.01, 10.0))))
+    lambda shape: hnp.arrays(
+        np.float64, shape, elements=st.one_of(st.just(0.0), st.floats(0.01, 10.0))
+    )
+)
 
 
 @settings(max_examples=300)
@@ -48,8 +51,9 @@ matrices = st.tuples(st.integers(1, 4), st.integers(1, 5)).flatmap(
 def test_every_matcher_equals_brute_force(weights):
     best = brute_force(weights)
     for name in EXACT:
-        assert total(weights, create("matcher", name).match(weights)) == \
-            pytest.approx(best, abs=1e-9), name
+        assert total(weights, create("matcher", name).match(weights)) == pytest.approx(
+            best, abs=1e-9
+        ), name
 
 
 @pytest.mark.parametrize("shape", [(12, 60), (60, 12), (30, 30)])
@@ -101,8 +105,7 @@ def test_dynamic_stays_optimal_over_sequences_of_edits(seed):
         weights = random_bigraph(rng, shape)
         for _ in range(15):
             got = total(weights, dynamic.match(weights))
-            assert got == pytest.approx(total(weights, scipy.match(weights)), rel=1e-12,
-                                        abs=1e-12)
+            assert got == pytest.approx(total(weights, scipy.match(weights)), rel=1e-12, abs=1e-12)
             weights = edit(rng, weights)
     solver = dynamic._solver
     assert solver.warm_calls > 5 * solver.cold_calls  # the warm path was exercised
@@ -129,8 +132,9 @@ def test_dynamic_matches_large_bigraphs_like_scipy_in_weight():
     weights[:40] = weights[0]  # 40 identical robots
     for _ in range(20):
         got = dynamic.match(weights)
-        assert total(weights, got) == pytest.approx(total(weights, ScipyMatcher().match(weights)),
-                                                    rel=1e-12)
+        assert total(weights, got) == pytest.approx(
+            total(weights, ScipyMatcher().match(weights)), rel=1e-12
+        )
         weights[rng.integers(120)] = rng.random(500)
         weights[:, rng.integers(500)] = 0.0
     assert dynamic._solver.warm_calls >= 19
@@ -194,8 +198,10 @@ def test_hungarian_is_optimal_at_every_decision_of_an_episode():
 def test_default_matcher_is_scipy_below_the_rule(size):
     """At the sizes where the rule picks scipy, the default gives scipy's traces exactly."""
     scenario = generate_scenario(*size, seed=0)
-    assert Allocator("bigmrta").run(scenario).to_trace() == \
-        Allocator("bigmrta", matcher="scipy").run(scenario).to_trace()
+    assert (
+        Allocator("bigmrta").run(scenario).to_trace()
+        == Allocator("bigmrta", matcher="scipy").run(scenario).to_trace()
+    )
 
 
 def test_allocator_prepares_the_matcher_with_the_episode_size():

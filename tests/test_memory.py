@@ -23,7 +23,7 @@ def test_refused_up_front_with_the_memory_it_would_need():
 
 def test_huge_scenario_is_refused_before_allocating():
     scenario = generate_scenario(200_000, 10, seed=0)  # 200k tasks: ~600 GiB of distances
-    with pytest.raises(ValueError, match="needs about .* GiB of memory"):
+    with pytest.raises(ValueError, match=r"needs about .* GiB of memory"):
         CollectiveTransport().reset(scenario)
 
 

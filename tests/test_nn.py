@@ -48,12 +48,13 @@ def test_gcaps_layer_equals_the_concatenate_then_project_definition() -> None:
     lap = torch.eye(n) - a / a.sum(-1, keepdim=True)
     w = layer.linear.weight.view(hops + 1, d_out, powers * d_in)
     b = layer.linear.bias.view(hops + 1, d_out)
-    moments = torch.cat([h ** p for p in range(1, powers + 1)], -1)
+    moments = torch.cat([h**p for p in range(1, powers + 1)], -1)
     total = torch.zeros(2, n, d_out)
     for k in range(hops + 1):
         propagated = torch.linalg.matrix_power(lap, k) @ moments
-        total = total + propagated @ w[k].T + torch.linalg.matrix_power(lap, k) @ \
-            b[k].expand(n, d_out)
+        total = (
+            total + propagated @ w[k].T + torch.linalg.matrix_power(lap, k) @ b[k].expand(n, d_out)
+        )
     torch.testing.assert_close(out, torch.tanh(total), rtol=1e-5, atol=1e-5)
 
 
@@ -78,8 +79,7 @@ def test_gcaps_encoder_is_permutation_equivariant() -> None:
     f = _features(3, 20, 5)
     mask = torch.ones(3, 20, dtype=torch.bool)
     perm = torch.randperm(20)
-    torch.testing.assert_close(enc(f, mask)[:, perm], enc(f[:, perm], mask), rtol=1e-5,
-                               atol=1e-6)
+    torch.testing.assert_close(enc(f, mask)[:, perm], enc(f[:, perm], mask), rtol=1e-5, atol=1e-6)
 
 
 def test_masked_mean_ignores_masked_nodes() -> None:
@@ -119,8 +119,11 @@ def test_attention_decoder_masks_and_sizes() -> None:
         scores1 = dec(torch.rand(2, q_n, 16) * 0 + 0.5, dec.precompute(keys), mask)
         torch.testing.assert_close(scores1[..., :-1], scores2[..., :-1])
     # All keys masked: finite (uniform glimpse), never NaN.
-    out = dec(torch.rand(1, 2, 16), dec.precompute(torch.rand(1, 4, 16)),
-              torch.zeros(1, 2, 4, dtype=torch.bool))
+    out = dec(
+        torch.rand(1, 2, 16),
+        dec.precompute(torch.rand(1, 4, 16)),
+        torch.zeros(1, 2, 4, dtype=torch.bool),
+    )
     assert torch.isfinite(out).all()
 
 
@@ -150,7 +153,7 @@ def test_inputs_from_state_equal_inputs_from_the_padded_observation() -> None:
     assert not x_obs.task_mask[:, n_t:].any() and not x_obs.robot_mask[:, n_r:].any()
     assert torch.equal(x_obs.robot_features[:, :n_r], x.robot_features)
     assert torch.equal(x_obs.bigraph_mask[:, :n_r, :n_t], x.bigraph_mask)
-    assert torch.equal(x_obs.action_mask[:, :n_t + 1], x.action_mask)
+    assert torch.equal(x_obs.action_mask[:, : n_t + 1], x.action_mask)
     assert torch.equal(x_obs.time, x.time) and torch.equal(x_obs.depot, x.depot)
     assert int(x_obs.robot) == int(x.robot) == state.robot
 

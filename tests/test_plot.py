@@ -8,8 +8,13 @@ from PIL import Image
 
 from mrta import Allocator, generate_scenario, load_trace
 from mrta.cli import main
-from mrta.episode_plot import (animate_routes, completion_times, plot_routes, robot_legs,
-                               robot_positions)
+from mrta.episode_plot import (
+    animate_routes,
+    completion_times,
+    plot_routes,
+    robot_legs,
+    robot_positions,
+)
 
 
 @pytest.fixture(scope="module")
@@ -62,8 +67,23 @@ def test_completion_times_are_last_deliveries(trace_file):
 
 def test_plot_command_writes_png_and_gif(trace_file, tmp_path, capsys):
     png, gif = tmp_path / "routes.png", tmp_path / "episode.gif"
-    assert main(["plot", str(trace_file), "--out", str(png), "--animate", str(gif),
-                 "--frames", "4", "--fps", "5"]) == 0
+    assert (
+        main(
+            [
+                "plot",
+                str(trace_file),
+                "--out",
+                str(png),
+                "--animate",
+                str(gif),
+                "--frames",
+                "4",
+                "--fps",
+                "5",
+            ]
+        )
+        == 0
+    )
     assert str(png) in capsys.readouterr().out
     with Image.open(png) as image:
         assert image.format == "PNG" and image.size[0] > 300

@@ -24,8 +24,13 @@ def _cli(*args, env=None):
 
 def test_builtins_are_listed():
     names = {(e.name, e.kind) for e in plugins.load_registry().all()}
-    assert {("bigmrta", "incentive"), ("feasrnd", "policy"), ("hungarian", "matcher"),
-            ("networkx", "matcher"), ("collective-transport", "problem")} <= names
+    assert {
+        ("bigmrta", "incentive"),
+        ("feasrnd", "policy"),
+        ("hungarian", "matcher"),
+        ("networkx", "matcher"),
+        ("collective-transport", "problem"),
+    } <= names
 
 
 def test_plugins_command_lists_name_kind_package_version():
@@ -71,8 +76,11 @@ def test_plugin_raising_at_import_leaves_others_usable(tmp_path, monkeypatch):
     from importlib import metadata
 
     real = metadata.entry_points
-    monkeypatch.setattr(metadata, "entry_points", lambda **kw: [
-        *real(**kw), metadata.EntryPoint("raises", "mrta_raises_xyz", "mrta")])
+    monkeypatch.setattr(
+        metadata,
+        "entry_points",
+        lambda **kw: [*real(**kw), metadata.EntryPoint("raises", "mrta_raises_xyz", "mrta")],
+    )
     with pytest.warns(RuntimeWarning, match="boom at import"):
         reg = plugins.load_registry()
     assert reg.create("policy", "feasrnd") is not None
@@ -93,18 +101,40 @@ def test_a_module_object_registers_components():
 def test_downstream_plugin_installs_lists_and_runs(tmp_path):
     """pip-installs examples/custom_incentive into this environment, then uninstalls it."""
     example = ROOT / "examples" / "custom_incentive"
-    pip = [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
-           "--no-build-isolation", str(example)]
+    pip = [
+        sys.executable,
+        "-m",
+        "pip",
+        "install",
+        "--quiet",
+        "--no-deps",
+        "--no-build-isolation",
+        str(example),
+    ]
     subprocess.run(pip, check=True, capture_output=True)
     try:
         listed = json.loads(_cli("plugins", "--json").stdout)
         row = next(r for r in listed if r["name"] == "nearest")
         assert (row["kind"], row["package"], row["version"]) == (
-            "incentive", "mrta-nearest-incentive", "0.1.0")
+            "incentive",
+            "mrta-nearest-incentive",
+            "0.1.0",
+        )
         out = _cli("run", "--allocator", "nearest", "--tasks", "30", "--robots", "4", "--json")
         assert out.returncode == 0, out.stderr
         result = json.loads(out.stdout)
         assert result["allocator"] == "nearest" and 0 < result["completion_rate"] <= 1
     finally:
-        subprocess.run([sys.executable, "-m", "pip", "uninstall", "--yes", "--quiet",
-                        "mrta-nearest-incentive"], check=False, capture_output=True)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pip",
+                "uninstall",
+                "--yes",
+                "--quiet",
+                "mrta-nearest-incentive",
+            ],
+            check=False,
+            capture_output=True,
+        )

@@ -25,9 +25,23 @@ TINY = {"hidden": 8, "layers": 1, "powers": 2, "hops": 1, "heads": 2}
 
 
 def tiny_config(model: str, out: Path, **changes) -> training.TrainConfig:
-    options = {"model": model, "out": str(out), "tasks": 15, "robots": 3, "steps": 384,
-               "seed": 3, "n_envs": 2, "n_steps": 128, "batch_size": 64, "micro_batch": 24,
-               "epochs": 2, "lr": 3e-4, "arch": dict(TINY), "milestones": (200,), "threads": 1}
+    options = {
+        "model": model,
+        "out": str(out),
+        "tasks": 15,
+        "robots": 3,
+        "steps": 384,
+        "seed": 3,
+        "n_envs": 2,
+        "n_steps": 128,
+        "batch_size": 64,
+        "micro_batch": 24,
+        "epochs": 2,
+        "lr": 3e-4,
+        "arch": dict(TINY),
+        "milestones": (200,),
+        "threads": 1,
+    }
     options.update(changes)
     return training.TrainConfig(**options)
 
@@ -49,8 +63,9 @@ def test_training_env_restores_an_episode_exactly() -> None:
             env.reset()
         for _ in range(9):
             mask = env.observation()["action_mask"]
-            env.step(int(np.flatnonzero(mask)[-1]) if action == "task"
-                     else np.zeros(80, np.float32))
+            env.step(
+                int(np.flatnonzero(mask)[-1]) if action == "task" else np.zeros(80, np.float32)
+            )
         saved = env.resume_state()
         twin = TrainingEnv(20, 4, action=action)
         obs = twin.restore(saved)
@@ -78,8 +93,9 @@ def test_restore_refuses_a_state_that_does_not_replay() -> None:
 def test_micro_batches_give_the_minibatch_update(tmp_path: Path) -> None:
     results = []
     for micro in (None, 10):
-        config = tiny_config("capam", tmp_path / str(micro), steps=128, micro_batch=micro or 64,
-                             epochs=1)
+        config = tiny_config(
+            "capam", tmp_path / str(micro), steps=128, micro_batch=micro or 64, epochs=1
+        )
         training._plan_rollout(config, log=lambda s: None)
         env = training.make_vec_env(config)
         model = training.build_model(config, env)
@@ -92,15 +108,44 @@ def test_micro_batches_give_the_minibatch_update(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("model", ["capam", "bigcam"])
-def test_cli_smoke_run_trains_checkpoints_and_runs(model: str, tmp_path: Path,
-                                                   capsys: pytest.CaptureFixture) -> None:
+def test_cli_smoke_run_trains_checkpoints_and_runs(
+    model: str, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
     out = tmp_path / model
     steps = 2048 if model == "bigcam" else 1024
-    code = main(["train", model, "--tasks", "20", "--robots", "4", "--steps", str(steps),
-                 "--n-steps", "512", "--batch-size", "256", "--micro-batch", "256",
-                 "--epochs", "2", "--hidden", "16", "--heads", "4", "--threads", "1",
-                 "--seed", "1", "--checkpoint-every", "1024", "--out", str(out),
-                 "--no-progress"])
+    code = main(
+        [
+            "train",
+            model,
+            "--tasks",
+            "20",
+            "--robots",
+            "4",
+            "--steps",
+            str(steps),
+            "--n-steps",
+            "512",
+            "--batch-size",
+            "256",
+            "--micro-batch",
+            "256",
+            "--epochs",
+            "2",
+            "--hidden",
+            "16",
+            "--heads",
+            "4",
+            "--threads",
+            "1",
+            "--seed",
+            "1",
+            "--checkpoint-every",
+            "1024",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
     assert code == 0
     printed = capsys.readouterr().out
     assert "model.pt" in printed and "curve.csv" in printed
@@ -116,22 +161,40 @@ def test_cli_smoke_run_trains_checkpoints_and_runs(model: str, tmp_path: Path,
     _, data = load_network(out / "model.pt", model)
     assert data.resume is None and data.arch["hidden"] == 16
     allocator = Allocator(model, checkpoint=str(out / "model.pt"))
-    assert 0.0 <= allocator.run(__import__("mrta").generate_scenario(20, 4, seed=5)
-                                ).completion_rate <= 1.0
-    code = main(["run", "--allocator", model, "--checkpoint", str(out), "--tasks", "20",
-                 "--robots", "4", "--json"])
+    assert (
+        0.0
+        <= allocator.run(__import__("mrta").generate_scenario(20, 4, seed=5)).completion_rate
+        <= 1.0
+    )
+    code = main(
+        [
+            "run",
+            "--allocator",
+            model,
+            "--checkpoint",
+            str(out),
+            "--tasks",
+            "20",
+            "--robots",
+            "4",
+            "--json",
+        ]
+    )
     assert code == 0 and '"completion_rate"' in capsys.readouterr().out
 
 
-def test_interrupt_then_resume_equals_an_uninterrupted_run(tmp_path: Path,
-                                                           monkeypatch: pytest.MonkeyPatch
-                                                           ) -> None:
+def test_interrupt_then_resume_equals_an_uninterrupted_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     logs: list[str] = []
-    whole = training.train(tiny_config("bigcam", tmp_path / "whole"), progress=False,
-                           log=logs.append)
+    whole = training.train(
+        tiny_config("bigcam", tmp_path / "whole"), progress=False, log=logs.append
+    )
     assert whole.steps == 384
     assert sorted(p.name for p in whole.checkpoints) == [
-        training.CHECKPOINT_NAME.format(256), training.CHECKPOINT_NAME.format(384)]
+        training.CHECKPOINT_NAME.format(256),
+        training.CHECKPOINT_NAME.format(384),
+    ]
 
     calls = {"n": 0}
     original = TrainingEnv.step
@@ -143,8 +206,9 @@ def test_interrupt_then_resume_equals_an_uninterrupted_run(tmp_path: Path,
         return original(self, action)
 
     monkeypatch.setattr(TrainingEnv, "step", interrupting)
-    part = training.train(tiny_config("bigcam", tmp_path / "split"), progress=False,
-                          log=logs.append)
+    part = training.train(
+        tiny_config("bigcam", tmp_path / "split"), progress=False, log=logs.append
+    )
     monkeypatch.setattr(TrainingEnv, "step", original)
     assert part.interrupted and part.steps == 128
     assert any("interrupted: saved" in line and "--resume" in line for line in logs)
@@ -173,9 +237,13 @@ def test_interrupt_then_resume_equals_an_uninterrupted_run(tmp_path: Path,
 
 
 def test_config_errors_name_the_option(tmp_path: Path) -> None:
-    for change, name in [({"lr": -1.0}, "lr"), ({"n_envs": 0}, "n_envs"),
-                         ({"model": "gpt"}, "model"), ({"exploration": "x"}, "exploration"),
-                         ({"gamma": 1.5}, "gamma")]:
+    for change, name in [
+        ({"lr": -1.0}, "lr"),
+        ({"n_envs": 0}, "n_envs"),
+        ({"model": "gpt"}, "model"),
+        ({"exploration": "x"}, "exploration"),
+        ({"gamma": 1.5}, "gamma"),
+    ]:
         with pytest.raises(ValueError, match=name):
             tiny_config(change.pop("model", "capam"), tmp_path, **change).validate()
     assert main(["train", "--steps", "10", "--out", str(tmp_path / "x")]) == 2

@@ -25,8 +25,9 @@ def test_generator_is_seeded_and_follows_the_distribution():
 
 
 def test_generator_parameters():
-    s = generate_scenario(10, 3, seed=1, capacity=2, range=1.5, speed=0.02, demand=(3, 3),
-                          deadline=(10, 20), area=5.0)
+    s = generate_scenario(
+        10, 3, seed=1, capacity=2, range=1.5, speed=0.02, demand=(3, 3), deadline=(10, 20), area=5.0
+    )
     assert (s.demand == 3).all() and s.capacity == 2 and s.range == 1.5 and s.speed == 0.02
     assert (s.deadline >= 10).all() and (s.deadline <= 20).all() and s.task_xy.max() > 1
 
@@ -87,16 +88,21 @@ def test_bad_fields_name_the_field_and_value(path, value, message):
         Scenario.from_dict(_set(_valid(), path, value))
 
 
-@pytest.mark.parametrize("text,message", [
-    ("{not json", "malformed JSON"),
-    ("[1, 2]", "scenario: 'list' must be a JSON object"),
-    ('{"format": "mrta-scenario/1"}', "depot: missing"),
-    ('{"format": "mrta-scenario/1", "depot": [0, 0], "tasks": {}, "robots": {}}',
-     "tasks.x: missing"),
-    ("", "malformed JSON"),
-    ('{"format": NaN}', "NaN is not valid JSON"),
-    ("[" * 100000 + "]" * 100000, "nested too deeply|malformed"),
-])
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ("{not json", "malformed JSON"),
+        ("[1, 2]", "scenario: 'list' must be a JSON object"),
+        ('{"format": "mrta-scenario/1"}', "depot: missing"),
+        (
+            '{"format": "mrta-scenario/1", "depot": [0, 0], "tasks": {}, "robots": {}}',
+            "tasks.x: missing",
+        ),
+        ("", "malformed JSON"),
+        ('{"format": NaN}', "NaN is not valid JSON"),
+        ("[" * 100000 + "]" * 100000, "nested too deeply|malformed"),
+    ],
+)
 def test_bad_files_are_clean_value_errors(tmp_path, text, message):
     path = tmp_path / "bad.json"
     path.write_text(text)

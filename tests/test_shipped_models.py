@@ -6,9 +6,10 @@ import pytest
 
 pytest.importorskip("torch")
 
-from mrta import Allocator, generate_scenario  # noqa: E402
-from mrta.rl.checkpoint import load_checkpoint, shipped_models  # noqa: E402
-from tracecheck import check_trace  # noqa: E402
+from tracecheck import check_trace
+
+from mrta import Allocator, generate_scenario
+from mrta.rl.checkpoint import load_checkpoint, shipped_models
 
 
 @pytest.mark.parametrize("name", ["bigcam", "capam"])

@@ -7,9 +7,14 @@ import pytest
 
 pytest.importorskip("ot")
 
-from mrta import Allocator, CollectiveTransport, generate_scenario  # noqa: E402
-from mrta.analysis.sinkhorn import (expert_states, matrix_divergence,  # noqa: E402
-                                    sinkhorn_divergence)
+import itertools
+
+from mrta import Allocator, CollectiveTransport, generate_scenario
+from mrta.analysis.sinkhorn import (
+    expert_states,
+    matrix_divergence,
+    sinkhorn_divergence,
+)
 
 
 def _state():
@@ -30,10 +35,12 @@ def test_divergence_grows_with_the_perturbation():
     state = _state()
     w = Allocator("bigmrta").weights(state).copy()
     noise = np.random.default_rng(0).uniform(0, 1, w.shape) * state.feasible
-    values = [matrix_divergence(state, (1 - s) * w / w.sum() + s * noise / noise.sum(), w)
-              for s in (0.0, 0.1, 0.3, 0.6, 1.0)]
+    values = [
+        matrix_divergence(state, (1 - s) * w / w.sum() + s * noise / noise.sum(), w)
+        for s in (0.0, 0.1, 0.3, 0.6, 1.0)
+    ]
     assert values[0] == pytest.approx(0.0, abs=1e-9)
-    assert all(b > a for a, b in zip(values, values[1:])), values
+    assert all(b > a for a, b in itertools.pairwise(values)), values
 
 
 def test_hand_made_two_edge_case():

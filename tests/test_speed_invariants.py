@@ -7,17 +7,17 @@ from __future__ import annotations
 
 import itertools
 
-import mrta_plugins.bigmrta
 import numpy as np
 import pytest
-from mrta_plugins.bigmrta import ExpertIncentive
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
 import mrta.allocator
+import mrta_plugins.bigmrta
 from mrta import DEPOT, Allocator, CollectiveTransport, generate_scenario
 from mrta.plugins import create
+from mrta_plugins.bigmrta import ExpertIncentive
 
 # Sizes and tight ranges / deadlines so that robots retire, refill and tasks expire.
 EPISODES = [
@@ -45,9 +45,12 @@ def scratch(state):
     arrival = state.robot_next_time[:, None] + travel[node, 1:]
     margin = state.robot_range[:, None] - state.dist[node, 1:]
     margin = margin - state.dist[1:, DEPOT][None, :]
-    feasible = ((arrival <= sc.deadline[None, :]) & (margin >= 0.0)
-                & (state.task_unreserved > 0)[None, :]
-                & ((state.robot_payload > 0) & ~state.robot_retired)[:, None])
+    feasible = (
+        (arrival <= sc.deadline[None, :])
+        & (margin >= 0.0)
+        & (state.task_unreserved > 0)[None, :]
+        & ((state.robot_payload > 0) & ~state.robot_retired)[:, None]
+    )
     return arrival, margin, feasible
 
 
@@ -89,14 +92,18 @@ def test_incremental_state_equals_recomputation_at_every_decision(scenario, name
 def test_changed_since_reports_every_changed_row_and_column(scenario, name):
     before = None
     for _, state, _, _ in play(scenario, name):
-        now = (state.version, state.arrival.copy(), state.range_margin.copy(),
-               state.feasible.copy())
+        now = (
+            state.version,
+            state.arrival.copy(),
+            state.range_margin.copy(),
+            state.feasible.copy(),
+        )
         if before is not None:
             rows, cols = state.changed_since(before[0])
             unreported = np.ones(state.feasible.shape, dtype=bool)
             unreported[rows] = False
             unreported[:, cols] = False
-            for old, new in zip(before[1:], now[1:]):
+            for old, new in zip(before[1:], now[1:], strict=False):
                 assert np.array_equal(old[unreported], new[unreported])
             assert not state.changed_since(now[0])[0].size
         before = now
@@ -129,8 +136,10 @@ def test_expert_cache_follows_the_state_it_was_given():
         incentive.weights(state)[0, 0] = 1.0  # the kept buffer cannot be written by callers
 
 
-@pytest.mark.parametrize("scenario,name,natural", [e + (False,) for e in EPISODES[:3]] + [
-    (generate_scenario(150, 40, seed=7), "bigmrta", True)])  # 6000 pairs, default thresholds
+@pytest.mark.parametrize(
+    "scenario,name,natural",
+    [(*e, False) for e in EPISODES[:3]] + [(generate_scenario(150, 40, seed=7), "bigmrta", True)],
+)  # 6000 pairs, default thresholds
 def test_block_matching_decides_as_full_matrix_matching(scenario, name, natural, monkeypatch):
     if natural:
         monkeypatch.undo()
@@ -152,8 +161,9 @@ def test_masking_in_place_equals_where():
     for _ in range(20):
         weights = rng.random((7, 11)) * (rng.random((7, 11)) < 0.7)
         feasible = rng.random((7, 11)) < 0.5
-        assert np.array_equal(allocator._mask_all(weights, feasible),
-                              np.where(feasible, weights, 0.0))
+        assert np.array_equal(
+            allocator._mask_all(weights, feasible), np.where(feasible, weights, 0.0)
+        )
     unchecked = Allocator("bigmrta", check=False)
     weights = np.full((3, 4), np.nan)
     feasible = np.zeros((3, 4), dtype=bool)
@@ -165,8 +175,10 @@ def brute_force(weights):
     n_r, n_t = weights.shape
     best = 0.0
     for choice in itertools.permutations(list(range(n_t)) + [None] * n_r, n_r):
-        best = max(best, sum(weights[r, i] for r, i in enumerate(choice)
-                             if i is not None and weights[r, i] > 0))
+        best = max(
+            best,
+            sum(weights[r, i] for r, i in enumerate(choice) if i is not None and weights[r, i] > 0),
+        )
     return best
 
 
@@ -220,8 +232,19 @@ def test_fast_weight_check_accepts_exactly_what_the_exact_check_accepts(dtype):
     problem.next_robot(state)
     allocator = Allocator("bigmrta")
     rng = np.random.default_rng(2)
-    specials = [0.0, -0.0, 5e-324, 1e-300, 1e300, np.finfo(np.float64).max, -1e-300, -1.0,
-                np.nan, np.inf, -np.inf]
+    specials = [
+        0.0,
+        -0.0,
+        5e-324,
+        1e-300,
+        1e300,
+        np.finfo(np.float64).max,
+        -1e-300,
+        -1.0,
+        np.nan,
+        np.inf,
+        -np.inf,
+    ]
     for k in range(200):
         weights = rng.random((3, 6)) * 10.0
         for _ in range(k % 3):

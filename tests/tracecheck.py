@@ -33,8 +33,9 @@ def check_trace(trace: dict[str, Any]) -> None:
         assert 0 <= r < n_r and 0 <= a <= n_t, where
         assert t >= last_time - EPS, f"{where}: decisions out of time order"
         last_time = t
-        assert math.isclose(t, arrival[r], rel_tol=0, abs_tol=EPS), \
+        assert math.isclose(t, arrival[r], rel_tol=0, abs_tol=EPS), (
             f"{where}: robot decides at {t} but arrived at {arrival[r]}"
+        )
         if a == 0:
             assert q == 0, f"{where}: delivered {q} at the depot"
             if node[r] == 0:

@@ -44,8 +44,9 @@ def edge_cost(state: Any, edges: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     robots, tasks = edges
     task_xy = state.task_xy[tasks]
     robot_xy = state.robot_xy[robots]
-    return (np.linalg.norm(task_xy[:, None] - task_xy[None], axis=-1)
-            + np.linalg.norm(robot_xy[:, None] - robot_xy[None], axis=-1))
+    return np.linalg.norm(task_xy[:, None] - task_xy[None], axis=-1) + np.linalg.norm(
+        robot_xy[:, None] - robot_xy[None], axis=-1
+    )
 
 
 def _distribution(weights: np.ndarray) -> np.ndarray:
@@ -63,12 +64,26 @@ def _ot_cost(p: np.ndarray, q: np.ndarray, cost: np.ndarray, reg: float) -> floa
 
     # Edges without mass carry nothing; leaving them out avoids 0/0 in the scaling updates.
     keep_p, keep_q = p > 0, q > 0
-    return float(ot.sinkhorn2(p[keep_p], q[keep_q], cost[np.ix_(keep_p, keep_q)], reg,
-                              method="sinkhorn", numItermax=5000, stopThr=1e-8))
+    return float(
+        ot.sinkhorn2(
+            p[keep_p],
+            q[keep_q],
+            cost[np.ix_(keep_p, keep_q)],
+            reg,
+            method="sinkhorn",
+            numItermax=5000,
+            stopThr=1e-8,
+        )
+    )
 
 
-def sinkhorn_divergence(a_weights: np.ndarray, b_weights: np.ndarray, cost: np.ndarray,
-                        reg: float = REG, b_self: float | None = None) -> float:
+def sinkhorn_divergence(
+    a_weights: np.ndarray,
+    b_weights: np.ndarray,
+    cost: np.ndarray,
+    reg: float = REG,
+    b_self: float | None = None,
+) -> float:
     """Debiased Sinkhorn divergence between two non-negative weight vectors over the same
     support (normalised to distributions), with ground cost ``cost`` (E x E), km.
 
@@ -85,15 +100,17 @@ def sinkhorn_divergence(a_weights: np.ndarray, b_weights: np.ndarray, cost: np.n
     return max(0.0, _ot_cost(a, b, cost, reg) - 0.5 * (_ot_cost(a, a, cost, reg) + b_self))
 
 
-def matrix_divergence(state: Any, learned: np.ndarray, expert: np.ndarray,
-                      reg: float = REG) -> float | None:
+def matrix_divergence(
+    state: Any, learned: np.ndarray, expert: np.ndarray, reg: float = REG
+) -> float | None:
     """The divergence between two (N_R, N_T) matrices over ``state``'s feasible edges
     (None when the state has no feasible edge)."""
     return matrix_divergences(state, [learned], expert, reg)[0]
 
 
-def matrix_divergences(state: Any, learned: Sequence[np.ndarray], expert: np.ndarray,
-                       reg: float = REG) -> list[float | None]:
+def matrix_divergences(
+    state: Any, learned: Sequence[np.ndarray], expert: np.ndarray, reg: float = REG
+) -> list[float | None]:
     """``matrix_divergence`` of several matrices against one expert matrix (its self-term
     and the ground cost computed once)."""
     edges = np.nonzero(state.feasible)
@@ -105,8 +122,9 @@ def matrix_divergences(state: Any, learned: Sequence[np.ndarray], expert: np.nda
     return [sinkhorn_divergence(np.asarray(w)[edges], b, cost, reg, b_self) for w in learned]
 
 
-def expert_states(n_states: int, n_tasks: int = 50, n_robots: int = 6,
-                  seed: int = 0) -> Iterator[Any]:
+def expert_states(
+    n_states: int, n_tasks: int = 50, n_robots: int = 6, seed: int = 0
+) -> Iterator[Any]:
     """The first ``n_states`` decision states of BiG-MRTA episodes on scenarios seeded
     ``seed``, ``seed + 1``, ... (the state object is reused: use it before the next one)."""
     from mrta.allocator import Allocator
@@ -168,9 +186,16 @@ def find_checkpoints(folder: str | os.PathLike[str]) -> list[Path]:
     return sorted(files, key=checkpoint_steps)
 
 
-def analyze(checkpoints: Sequence[Path], n_states: int = 1000, seed: int = 0, reg: float = REG,
-            n_tasks: int = 50, n_robots: int = 6, incentive: str = "bigcam",
-            progress: bool = True) -> list[CheckpointDivergence]:
+def analyze(
+    checkpoints: Sequence[Path],
+    n_states: int = 1000,
+    seed: int = 0,
+    reg: float = REG,
+    n_tasks: int = 50,
+    n_robots: int = 6,
+    incentive: str = "bigcam",
+    progress: bool = True,
+) -> list[CheckpointDivergence]:
     """Average divergence between each checkpoint's weights and the expert's over the same
     ``n_states`` states (one pass over the states, every checkpoint at each)."""
     from tqdm import tqdm
@@ -184,15 +209,24 @@ def analyze(checkpoints: Sequence[Path], n_states: int = 1000, seed: int = 0, re
     for model in models:
         model.reset(None, rng)
     values: list[list[float]] = [[] for _ in models]
-    for state in tqdm(expert_states(n_states, n_tasks, n_robots, seed), total=n_states,
-                      desc="sinkhorn", unit="state", disable=not progress):
+    for state in tqdm(
+        expert_states(n_states, n_tasks, n_robots, seed),
+        total=n_states,
+        desc="sinkhorn",
+        unit="state",
+        disable=not progress,
+    ):
         reference = expert.weights(state).copy()
         learned = [np.asarray(model.weights(state)) for model in models]
         for k, value in enumerate(matrix_divergences(state, learned, reference, reg)):
             if value is not None:
                 values[k].append(value)
-    return [CheckpointDivergence(str(p), checkpoint_steps(p), float(np.mean(v)),
-                                 float(np.std(v)), len(v)) for p, v in zip(checkpoints, values)]
+    return [
+        CheckpointDivergence(
+            str(p), checkpoint_steps(p), float(np.mean(v)), float(np.std(v)), len(v)
+        )
+        for p, v in zip(checkpoints, values, strict=False)
+    ]
 
 
 def plot(results: Sequence[CheckpointDivergence], path: str | os.PathLike[str]) -> Path:
@@ -208,13 +242,17 @@ def plot(results: Sequence[CheckpointDivergence], path: str | os.PathLike[str]) 
     means = np.array([r.mean for r in results])
     stds = np.array([r.std for r in results])
     fig, ax = plt.subplots(figsize=(6, 4))
-    ax.errorbar(steps, means, yerr=stds / np.sqrt([max(r.states, 1) for r in results]),
-                marker="o", capsize=3)
+    ax.errorbar(
+        steps,
+        means,
+        yerr=stds / np.sqrt([max(r.states, 1) for r in results]),
+        marker="o",
+        capsize=3,
+    )
     ax.set_xscale("log")
     ax.set_xlabel("training steps")
     ax.set_ylabel("average Sinkhorn divergence (km)")
-    ax.set_title(f"BiG-CAM vs BiG-MRTA weights over {results[0].states if results else 0} "
-                 "states")
+    ax.set_title(f"BiG-CAM vs BiG-MRTA weights over {results[0].states if results else 0} states")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     out = Path(path)

@@ -10,10 +10,23 @@ Modules: ``grid`` (sizes, scenario sets, seeds), ``runner`` (jobs and backends),
 (PNG figures), ``benchmark`` (the whole run).
 """
 
-from mrta.bench.benchmark import (BenchmarkConfig, BenchmarkInterrupted, BenchmarkResult,
-                                  installed_allocators, run_benchmark)
+from mrta.bench.benchmark import (
+    BenchmarkConfig,
+    BenchmarkInterrupted,
+    BenchmarkResult,
+    installed_allocators,
+    run_benchmark,
+)
 from mrta.bench.grid import PAPER_SIZES, QUICK_COUNT, QUICK_SIZES, Size
 
-__all__ = ["PAPER_SIZES", "QUICK_COUNT", "QUICK_SIZES", "BenchmarkConfig",
-           "BenchmarkInterrupted", "BenchmarkResult", "Size", "installed_allocators",
-           "run_benchmark"]
+__all__ = [
+    "PAPER_SIZES",
+    "QUICK_COUNT",
+    "QUICK_SIZES",
+    "BenchmarkConfig",
+    "BenchmarkInterrupted",
+    "BenchmarkResult",
+    "Size",
+    "installed_allocators",
+    "run_benchmark",
+]

@@ -106,8 +106,9 @@ class BenchmarkResult:
 
     def tables(self) -> str:
         """The stdout tables (mean completion, paired tests, Table I layout)."""
-        return _report.stdout_tables(self.completion, self.tests, self.timing, self.sizes,
-                                     self.allocators)
+        return _report.stdout_tables(
+            self.completion, self.tests, self.timing, self.sizes, self.allocators
+        )
 
 
 def installed_allocators() -> list[str]:
@@ -117,9 +118,11 @@ def installed_allocators() -> list[str]:
     return [n for n in PAPER_ORDER if n in names] + sorted(names - set(PAPER_ORDER))
 
 
-def resolve_allocators(requested: Sequence[str] | None,
-                       options: Mapping[str, Mapping[str, Any]],
-                       warn: Callable[[str], None]) -> tuple[list[str], dict[str, str]]:
+def resolve_allocators(
+    requested: Sequence[str] | None,
+    options: Mapping[str, Mapping[str, Any]],
+    warn: Callable[[str], None],
+) -> tuple[list[str], dict[str, str]]:
     """The allocators to run, and those skipped with the reason.
 
     Each is built once. With ``requested`` None every installed one is tried and those that fail
@@ -129,26 +132,31 @@ def resolve_allocators(requested: Sequence[str] | None,
     names = list(dict.fromkeys(requested)) if explicit else installed_allocators()
     unknown = sorted(set(options) - set(names))
     if unknown:
-        raise ValueError(f"options given for {', '.join(map(repr, unknown))}, which "
-                         "is not among the allocators run")
+        raise ValueError(
+            f"options given for {', '.join(map(repr, unknown))}, which "
+            "is not among the allocators run"
+        )
     keep, skipped = [], {}
     for name in names:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 build_allocator(name, json.dumps(dict(options.get(name, {})), sort_keys=True))
-        except Exception as exc:  # noqa: BLE001 - any failure to build is reported
+        except Exception as exc:
             why = f"{type(exc).__name__}: {exc}" if not isinstance(exc, ValueError) else str(exc)
             if explicit:
                 raise ValueError(f"allocator {name!r} cannot be built: {why}") from None
             skipped[name] = why
-            warn(f"warning: skipping allocator {name!r}: {why} (name it in --allocators to "
-                 "make this an error)")
+            warn(
+                f"warning: skipping allocator {name!r}: {why} (name it in --allocators to "
+                "make this an error)"
+            )
             continue
         keep.append(name)
     if not keep:
-        raise ValueError("no allocator to run" + (f" (skipped: {', '.join(skipped)})"
-                                                  if skipped else ""))
+        raise ValueError(
+            "no allocator to run" + (f" (skipped: {', '.join(skipped)})" if skipped else "")
+        )
     return keep, skipped
 
 
@@ -157,20 +165,23 @@ def _machine() -> str:
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as f:
-            cpu = next((line.split(":", 1)[1].strip() for line in f
-                        if line.startswith("model name")), cpu)
+            cpu = next(
+                (line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu
+            )
     except OSError:
         pass
     return f"{cpu}, {default_workers()} cores, Python {platform.python_version()}"
 
 
-def run_benchmark(config: BenchmarkConfig, *, echo: Callable[[str], None] | None = None) \
-        -> BenchmarkResult:
+def run_benchmark(
+    config: BenchmarkConfig, *, echo: Callable[[str], None] | None = None
+) -> BenchmarkResult:
     """Run the benchmark of ``config``; returns its rows and statistics, files written.
 
     ``echo`` receives the progress lines (default: print to stderr). Ctrl-C saves the rows done
     and raises BenchmarkInterrupted; an episode that fails raises JobError after saving.
     """
+
     def _stderr(text: str) -> None:
         print(f"mrta benchmark: {text}", file=sys.stderr)
 
@@ -182,8 +193,7 @@ def run_benchmark(config: BenchmarkConfig, *, echo: Callable[[str], None] | None
     if not sizes:
         raise ValueError("sizes: at least one size is needed")
     allocators, skipped = resolve_allocators(config.allocators, config.options, say)
-    options = {m: json.dumps(dict(config.options.get(m, {})), sort_keys=True)
-               for m in allocators}
+    options = {m: json.dumps(dict(config.options.get(m, {})), sort_keys=True) for m in allocators}
     out = Path(config.out)
     csv_path = out / "results.csv"
 
@@ -197,8 +207,10 @@ def run_benchmark(config: BenchmarkConfig, *, echo: Callable[[str], None] | None
                 job = Job(size.label, ref.name, data, m, options[m], ref.episode_seed)
                 jobs.append(job)
                 order[(ref.index, i, j)] = job
-    say(f"{len(sizes)} size(s) x {config.count} scenario(s) from {config.scenarios}, "
-        f"{len(allocators)} allocator(s): {', '.join(allocators)}")
+    say(
+        f"{len(sizes)} size(s) x {config.count} scenario(s) from {config.scenarios}, "
+        f"{len(allocators)} allocator(s): {', '.join(allocators)}"
+    )
     position = {job.key: n for n, job in enumerate(jobs)}
 
     rows: dict[tuple[str, str, str], dict[str, Any]] = {}
@@ -206,13 +218,17 @@ def run_benchmark(config: BenchmarkConfig, *, echo: Callable[[str], None] | None
         for row in read_rows(csv_path):
             key = (row["size"], row["scenario"], row["allocator"])
             if key not in position:
-                raise ValueError(f"{csv_path}: row {','.join(key)} is not part of this "
-                                 "benchmark; resume with the options of the run that wrote it, "
-                                 "or choose another --out")
+                raise ValueError(
+                    f"{csv_path}: row {','.join(key)} is not part of this "
+                    "benchmark; resume with the options of the run that wrote it, "
+                    "or choose another --out"
+                )
             if row["episode_seed"] != jobs[position[key]].seed:
-                raise ValueError(f"{csv_path}: row {','.join(key)} has episode_seed "
-                                 f"{row['episode_seed']}, this benchmark uses "
-                                 f"{jobs[position[key]].seed} (another --seed?)")
+                raise ValueError(
+                    f"{csv_path}: row {','.join(key)} has episode_seed "
+                    f"{row['episode_seed']}, this benchmark uses "
+                    f"{jobs[position[key]].seed} (another --seed?)"
+                )
             rows[key] = row
         say(f"resuming: {len(rows)} of {len(jobs)} rows already in {csv_path}")
 
@@ -224,8 +240,15 @@ def run_benchmark(config: BenchmarkConfig, *, echo: Callable[[str], None] | None
         write_rows(csv_path, [rows[k] for k in sorted(rows, key=position.__getitem__)])
 
     workers = config.workers or default_workers()
-    bar = tqdm(total=len(jobs), initial=reused, unit="episode", desc="benchmark",
-               disable=not config.progress, dynamic_ncols=True, file=sys.stderr)
+    bar = tqdm(
+        total=len(jobs),
+        initial=reused,
+        unit="episode",
+        desc="benchmark",
+        disable=not config.progress,
+        dynamic_ncols=True,
+        file=sys.stderr,
+    )
     last_save = time.monotonic()
     run_started = time.perf_counter()
     try:
@@ -261,27 +284,51 @@ def run_benchmark(config: BenchmarkConfig, *, echo: Callable[[str], None] | None
     timing = _stats.timing_stats(ordered, labels, allocators)
     names = {m: _report.label(m) for m in allocators}
     files = {"csv": csv_path}
-    files["boxplot"] = _plots.completion_boxplots(ordered, sizes, allocators,
-                                                  out / "completion_boxplot.png", names)
-    files["time_plot"] = _plots.decision_time_plot(timing, sizes, allocators,
-                                                   out / "decision_time.png",
-                                                   _report.PAPER_TABLE_I, names)
+    files["boxplot"] = _plots.completion_boxplots(
+        ordered, sizes, allocators, out / "completion_boxplot.png", names
+    )
+    files["time_plot"] = _plots.decision_time_plot(
+        timing, sizes, allocators, out / "decision_time.png", _report.PAPER_TABLE_I, names
+    )
     wall = time.perf_counter() - started
-    info = {"command": config.command, "seed": config.seed, "scenarios": str(config.scenarios),
-            "skipped": skipped, "backend": config.backend, "workers": workers,
-            "machine": _machine(), "wall_time_s": wall, "episodes_run": len(todo),
-            "episodes_reused": reused}
+    info = {
+        "command": config.command,
+        "seed": config.seed,
+        "scenarios": str(config.scenarios),
+        "skipped": skipped,
+        "backend": config.backend,
+        "workers": workers,
+        "machine": _machine(),
+        "wall_time_s": wall,
+        "episodes_run": len(todo),
+        "episodes_reused": reused,
+    }
     text = _report.report_markdown(
-        completion=completion, tests=tests, timing=timing, sizes=sizes, allocators=allocators,
-        info=info, plots={"% task completion per method and size": "completion_boxplot.png",
-                          "decision time vs bigraph size": "decision_time.png"})
+        completion=completion,
+        tests=tests,
+        timing=timing,
+        sizes=sizes,
+        allocators=allocators,
+        info=info,
+        plots={
+            "% task completion per method and size": "completion_boxplot.png",
+            "decision time vs bigraph size": "decision_time.png",
+        },
+    )
     files["report"] = atomic_write(out / "report.md", lambda f: f.write(text))
     summary = {
         "format": SUMMARY_FORMAT,
-        "config": {"sizes": labels, "count": config.count, "allocators": allocators,
-                   "options": {m: dict(config.options.get(m, {})) for m in allocators},
-                   "scenarios": str(config.scenarios), "seed": config.seed,
-                   "backend": config.backend, "workers": workers, "address": config.address},
+        "config": {
+            "sizes": labels,
+            "count": config.count,
+            "allocators": allocators,
+            "options": {m: dict(config.options.get(m, {})) for m in allocators},
+            "scenarios": str(config.scenarios),
+            "seed": config.seed,
+            "backend": config.backend,
+            "workers": workers,
+            "address": config.address,
+        },
         "skipped": skipped,
         "machine": _machine(),
         "wall_time_s": wall,
@@ -291,12 +338,22 @@ def run_benchmark(config: BenchmarkConfig, *, echo: Callable[[str], None] | None
         "completion": completion,
         "tests": tests,
         "timing": timing,
-        "paper_table_i": {f"{k[0]}x{k[1]}": {m: {"total_s": v[0], "per_decision_s": v[1]}
-                                             for m, v in row.items()}
-                          for k, row in _report.PAPER_TABLE_I.items()},
+        "paper_table_i": {
+            f"{k[0]}x{k[1]}": {m: {"total_s": v[0], "per_decision_s": v[1]} for m, v in row.items()}
+            for k, row in _report.PAPER_TABLE_I.items()
+        },
         "files": {k: os.path.relpath(p, out) for k, p in files.items()},
     }
     files["summary"] = write_json(out / "summary.json", _report.clean_json(summary), indent=1)
-    return BenchmarkResult(rows=ordered, sizes=sizes, allocators=allocators, skipped=skipped,
-                           completion=completion, tests=tests, timing=timing, files=files,
-                           wall_time_s=wall, episodes_run=len(todo))
+    return BenchmarkResult(
+        rows=ordered,
+        sizes=sizes,
+        allocators=allocators,
+        skipped=skipped,
+        completion=completion,
+        tests=tests,
+        timing=timing,
+        files=files,
+        wall_time_s=wall,
+        episodes_run=len(todo),
+    )

@@ -54,16 +54,16 @@ class Size:
         try:
             n_t, n_r = int(parts[0]), int(parts[1])
         except ValueError:
-            raise ValueError(f"size: {text!r} must be N_TxN_R with integers, e.g. 50x6") \
-                from None
+            raise ValueError(f"size: {text!r} must be N_TxN_R with integers, e.g. 50x6") from None
         if n_t < 1 or n_r < 1:
             raise ValueError(f"size: {text!r} needs N_T >= 1 and N_R >= 1")
         return cls(n_t, n_r)
 
 
 #: The paper's eight sizes, (s_t, s_r) in {1, 2, 5, 10} x {1, 2}, in the paper's order.
-PAPER_SIZES: tuple[Size, ...] = tuple(Size(50 * s_t, 6 * s_t * s_r)
-                                      for s_t in (1, 2, 5, 10) for s_r in (1, 2))
+PAPER_SIZES: tuple[Size, ...] = tuple(
+    Size(50 * s_t, 6 * s_t * s_r) for s_t in (1, 2, 5, 10) for s_r in (1, 2)
+)
 #: Scenarios per size in the paper.
 PAPER_COUNT = 100
 #: ``--quick``: the four smallest sizes (both panels of the 50- and 100-task rows of Fig. 4).
@@ -89,8 +89,9 @@ def episode_seed(size: Size, scenario_seed: int) -> int:
     Deterministic, the same for every allocator (common random numbers) and independent of the
     stream that drew the scenario itself.
     """
-    sequence = np.random.SeedSequence(entropy=int(scenario_seed),
-                                      spawn_key=(size.n_tasks, size.n_robots, 1))
+    sequence = np.random.SeedSequence(
+        entropy=int(scenario_seed), spawn_key=(size.n_tasks, size.n_robots, 1)
+    )
     return int(sequence.generate_state(1, dtype=np.uint32)[0])
 
 
@@ -110,8 +111,9 @@ class ScenarioRef:
         return episode_seed(self.size, self.seed)
 
 
-def scenario_set(folder: str | os.PathLike[str], size: Size, count: int, base_seed: int = 0,
-                 **generator: object) -> list[tuple[ScenarioRef, Scenario]]:
+def scenario_set(
+    folder: str | os.PathLike[str], size: Size, count: int, base_seed: int = 0, **generator: object
+) -> list[tuple[ScenarioRef, Scenario]]:
     """The ``count`` scenarios of ``size`` in ``folder/<label>/``: loaded, or drawn and written.
 
     A file that exists is read (and checked against the size); a missing one is generated
@@ -131,11 +133,12 @@ def scenario_set(folder: str | os.PathLike[str], size: Size, count: int, base_se
         if path.exists():
             scenario = Scenario.load(path)
             if (scenario.n_tasks, scenario.n_robots) != (size.n_tasks, size.n_robots):
-                raise ValueError(f"{path}: has {scenario.n_tasks} tasks / {scenario.n_robots} "
-                                 f"robots, expected {size.n_tasks} / {size.n_robots}")
+                raise ValueError(
+                    f"{path}: has {scenario.n_tasks} tasks / {scenario.n_robots} "
+                    f"robots, expected {size.n_tasks} / {size.n_robots}"
+                )
         else:
-            scenario = generate_scenario(size.n_tasks, size.n_robots, seed, name=name,
-                                         **generator)  # type: ignore[arg-type]
+            scenario = generate_scenario(size.n_tasks, size.n_robots, seed, name=name, **generator)  # type: ignore[arg-type]
             scenario.save(path)
         out.append((ScenarioRef(size, k, seed, name, path), scenario))
     return out

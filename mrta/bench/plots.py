@@ -42,15 +42,20 @@ def _panel_layout(sizes: Sequence[Size]) -> list[list[Size]]:
     return [sorted(rows[n]) for n in sorted(rows)]
 
 
-def completion_boxplots(rows: Sequence[Mapping[str, Any]], sizes: Sequence[Size],
-                        allocators: Sequence[str], path: str | os.PathLike[str],
-                        labels: Mapping[str, str] | None = None) -> Path:
+def completion_boxplots(
+    rows: Sequence[Mapping[str, Any]],
+    sizes: Sequence[Size],
+    allocators: Sequence[str],
+    path: str | os.PathLike[str],
+    labels: Mapping[str, str] | None = None,
+) -> Path:
     """Box plots of % task completion per method at each size (paper's Fig. 4 layout)."""
     labels = labels or {}
     layout = _panel_layout(sizes)
     n_rows, n_cols = len(layout), max(len(r) for r in layout)
-    fig, axes = plt.subplots(n_rows, n_cols, figsize=(4.2 * n_cols, 2.9 * n_rows),
-                             squeeze=False, sharey=True)
+    fig, axes = plt.subplots(
+        n_rows, n_cols, figsize=(4.2 * n_cols, 2.9 * n_rows), squeeze=False, sharey=True
+    )
     for i, row in enumerate(layout):
         for j in range(n_cols):
             ax = axes[i][j]
@@ -58,32 +63,53 @@ def completion_boxplots(rows: Sequence[Mapping[str, Any]], sizes: Sequence[Size]
                 ax.set_visible(False)
                 continue
             size = row[j]
-            data = [[100.0 * r["completion_rate"] for r in rows
-                     if r["size"] == size.label and r["allocator"] == m] for m in allocators]
-            box = ax.boxplot(data, patch_artist=True, widths=0.6, showmeans=True,
-                             meanprops={"marker": "^", "markerfacecolor": "white",
-                                        "markeredgecolor": "black", "markersize": 5})
+            data = [
+                [
+                    100.0 * r["completion_rate"]
+                    for r in rows
+                    if r["size"] == size.label and r["allocator"] == m
+                ]
+                for m in allocators
+            ]
+            box = ax.boxplot(
+                data,
+                patch_artist=True,
+                widths=0.6,
+                showmeans=True,
+                meanprops={
+                    "marker": "^",
+                    "markerfacecolor": "white",
+                    "markeredgecolor": "black",
+                    "markersize": 5,
+                },
+            )
             for k, patch in enumerate(box["boxes"]):
                 patch.set_facecolor(_COLOURS[k % len(_COLOURS)])
                 patch.set_alpha(0.75)
-            ax.set_xticks(range(1, len(allocators) + 1),
-                          [labels.get(m, m) for m in allocators])
+            ax.set_xticks(range(1, len(allocators) + 1), [labels.get(m, m) for m in allocators])
             s_t, s_r = scale_factors(size)
-            ax.set_title(f"{size.n_tasks} tasks, {size.n_robots} robots "
-                         f"(s_t = {s_t:g}, s_r = {s_r:g})", fontsize=10)
+            ax.set_title(
+                f"{size.n_tasks} tasks, {size.n_robots} robots (s_t = {s_t:g}, s_r = {s_r:g})",
+                fontsize=10,
+            )
             ax.grid(axis="y", alpha=0.3)
             if j == 0:
                 ax.set_ylabel("% task completion")
-    fig.suptitle("Task completion per scenario (box: quartiles, line: median, triangle: mean)",
-                 fontsize=11)
+    fig.suptitle(
+        "Task completion per scenario (box: quartiles, line: median, triangle: mean)", fontsize=11
+    )
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.35 / (2.9 * n_rows)))
     return _save(fig, path)
 
 
-def decision_time_plot(timing: Sequence[Mapping[str, Any]], sizes: Sequence[Size],
-                       allocators: Sequence[str], path: str | os.PathLike[str],
-                       paper: Mapping[tuple[int, int], Mapping[str, tuple[float, float]]]
-                       | None = None, labels: Mapping[str, str] | None = None) -> Path:
+def decision_time_plot(
+    timing: Sequence[Mapping[str, Any]],
+    sizes: Sequence[Size],
+    allocators: Sequence[str],
+    path: str | os.PathLike[str],
+    paper: Mapping[tuple[int, int], Mapping[str, tuple[float, float]]] | None = None,
+    labels: Mapping[str, str] | None = None,
+) -> Path:
     """Decision time per decision (left) and per episode (right) vs N_R x N_T, log-log.
 
     ``timing`` holds :func:`mrta.bench.stats.timing_stats` rows; ``paper`` maps (N_T, N_R) to
@@ -97,18 +123,32 @@ def decision_time_plot(timing: Sequence[Mapping[str, Any]], sizes: Sequence[Size
         colour = _COLOURS[k % len(_COLOURS)]
         mine = {t["size"]: t for t in timing if t["allocator"] == method}
         for ax, column, index in ((axes[0], "per_decision_s", 1), (axes[1], "total_s", 0)):
-            points = [(s.n_tasks * s.n_robots, mine[s.label][column]) for s in ordered
-                      if s.label in mine and np.isfinite(mine[s.label][column])
-                      and mine[s.label][column] > 0]
+            points = [
+                (s.n_tasks * s.n_robots, mine[s.label][column])
+                for s in ordered
+                if s.label in mine
+                and np.isfinite(mine[s.label][column])
+                and mine[s.label][column] > 0
+            ]
             if points:
-                x, y = zip(*points)
+                x, y = zip(*points, strict=False)
                 ax.plot(x, y, "o-", color=colour, label=f"{labels.get(method, method)} (ours)")
-            theirs = [(s.n_tasks * s.n_robots, paper[(s.n_tasks, s.n_robots)][method][index])
-                      for s in ordered if method in paper.get((s.n_tasks, s.n_robots), {})]
+            theirs = [
+                (s.n_tasks * s.n_robots, paper[(s.n_tasks, s.n_robots)][method][index])
+                for s in ordered
+                if method in paper.get((s.n_tasks, s.n_robots), {})
+            ]
             if theirs:
-                x, y = zip(*theirs)
-                ax.plot(x, y, "o--", color=colour, markerfacecolor="none", alpha=0.8,
-                        label=f"{labels.get(method, method)} (paper)")
+                x, y = zip(*theirs, strict=False)
+                ax.plot(
+                    x,
+                    y,
+                    "o--",
+                    color=colour,
+                    markerfacecolor="none",
+                    alpha=0.8,
+                    label=f"{labels.get(method, method)} (paper)",
+                )
     for ax, title in ((axes[0], "per decision (allocator call)"), (axes[1], "per episode")):
         ax.set_xscale("log")
         ax.set_yscale("log")

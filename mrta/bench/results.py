@@ -34,8 +34,9 @@ def format_rows(rows: Iterable[dict[str, Any]]) -> str:
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(CSV_COLUMNS)
     for row in rows:
-        writer.writerow([repr(row[c]) if isinstance(row[c], float) else row[c]
-                         for c in CSV_COLUMNS])
+        writer.writerow(
+            [repr(row[c]) if isinstance(row[c], float) else row[c] for c in CSV_COLUMNS]
+        )
     return buffer.getvalue()
 
 
@@ -55,16 +56,18 @@ def read_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     reader = csv.reader(io.StringIO(text))
     header = next(reader, None)
     if header is None or tuple(header) != CSV_COLUMNS:
-        raise ValueError(f"{path}: header {header!r} is not the results.csv header "
-                         f"{','.join(CSV_COLUMNS)}")
+        raise ValueError(
+            f"{path}: header {header!r} is not the results.csv header {','.join(CSV_COLUMNS)}"
+        )
     rows = []
     for line, values in enumerate(reader, start=2):
         if not values:
             continue
         if len(values) != len(CSV_COLUMNS):
-            raise ValueError(f"{path}, line {line}: {len(values)} values, expected "
-                             f"{len(CSV_COLUMNS)}")
-        row: dict[str, Any] = dict(zip(CSV_COLUMNS, values))
+            raise ValueError(
+                f"{path}, line {line}: {len(values)} values, expected {len(CSV_COLUMNS)}"
+            )
+        row: dict[str, Any] = dict(zip(CSV_COLUMNS, values, strict=False))
         for column in _INT_COLUMNS + _FLOAT_COLUMNS:
             try:
                 number = float(row[column])
@@ -72,7 +75,8 @@ def read_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
                     raise ValueError
                 row[column] = int(row[column]) if column in _INT_COLUMNS else number
             except ValueError:
-                raise ValueError(f"{path}, line {line}: {column} {row[column]!r} is not a "
-                                 "finite number") from None
+                raise ValueError(
+                    f"{path}, line {line}: {column} {row[column]!r} is not a finite number"
+                ) from None
         rows.append(row)
     return rows

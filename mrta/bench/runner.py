@@ -31,9 +31,19 @@ from mrta.scenario import Scenario, generate_scenario
 BACKENDS = ("serial", "process", "ray")
 
 #: The columns of ``results.csv``, in order (one row per scenario x allocator).
-CSV_COLUMNS = ("size", "n_tasks", "n_robots", "scenario", "allocator", "completion_rate",
-               "decisions", "decision_time_total_s", "decision_time_mean_s", "policy_calls",
-               "episode_seed")
+CSV_COLUMNS = (
+    "size",
+    "n_tasks",
+    "n_robots",
+    "scenario",
+    "allocator",
+    "completion_rate",
+    "decisions",
+    "decision_time_total_s",
+    "decision_time_mean_s",
+    "policy_calls",
+    "episode_seed",
+)
 #: Columns measured by the clock: the only ones that differ between two runs of the same jobs.
 TIMING_COLUMNS = ("decision_time_total_s", "decision_time_mean_s")
 
@@ -94,9 +104,11 @@ def run_job(job: Job) -> dict[str, Any]:
     try:
         scenario = Scenario.from_dict(job.scenario, name=job.scenario_name)
         episode = build_allocator(job.allocator, job.options).run(scenario, seed=job.seed)
-    except Exception as exc:  # noqa: BLE001 - any failure is reported with its job
-        raise JobError(f"allocator {job.allocator!r} on {job.scenario_name} ({job.size}): "
-                       f"{type(exc).__name__}: {exc}") from None
+    except Exception as exc:
+        raise JobError(
+            f"allocator {job.allocator!r} on {job.scenario_name} ({job.size}): "
+            f"{type(exc).__name__}: {exc}"
+        ) from None
     summary = episode.summary()
     return {
         "size": job.size,
@@ -130,8 +142,12 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
-def execute(jobs: Sequence[Job], backend: str = "process", workers: int | None = None,
-            address: str | None = None) -> Iterator[dict[str, Any]]:
+def execute(
+    jobs: Sequence[Job],
+    backend: str = "process",
+    workers: int | None = None,
+    address: str | None = None,
+) -> Iterator[dict[str, Any]]:
     """Play ``jobs``; yields their rows as they finish (in any order).
 
     Args:
@@ -145,8 +161,9 @@ def execute(jobs: Sequence[Job], backend: str = "process", workers: int | None =
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend: {backend!r} is not one of {', '.join(BACKENDS)}")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
-                                or workers < 1):
+    if workers is not None and (
+        isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
+    ):
         raise ValueError(f"workers: {workers!r} must be an integer >= 1")
     if address is not None and backend != "ray":
         raise ValueError(f"address: {address!r} applies only to the ray backend")
@@ -161,8 +178,7 @@ def execute(jobs: Sequence[Job], backend: str = "process", workers: int | None =
 def _execute_processes(jobs: Sequence[Job], workers: int) -> Iterator[dict[str, Any]]:
     # spawn, not fork: the parent has threads (tqdm's monitor) and maybe torch.
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                               initializer=_init_worker)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker)
     todo = iter(jobs)
     running: set[Future[dict[str, Any]]] = set()
     try:
@@ -190,12 +206,15 @@ def _take(iterator: Iterator[Job], n: int) -> Iterable[Job]:
 
 def ray_missing_message() -> str:
     """What to install for the ray backend."""
-    return ("the ray backend needs Ray, which is not installed: pip install 'mrta[ray]' "
-            "(or pip install 'ray>=2.9')")
+    return (
+        "the ray backend needs Ray, which is not installed: pip install 'mrta[ray]' "
+        "(or pip install 'ray>=2.9')"
+    )
 
 
-def _execute_ray(jobs: Sequence[Job], workers: int, address: str | None) \
-        -> Iterator[dict[str, Any]]:
+def _execute_ray(
+    jobs: Sequence[Job], workers: int, address: str | None
+) -> Iterator[dict[str, Any]]:
     try:
         import ray
     except ImportError:
@@ -204,8 +223,11 @@ def _execute_ray(jobs: Sequence[Job], workers: int, address: str | None) \
     if not ray.is_initialized():
         import logging
 
-        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
-                                  "logging_level": logging.ERROR}
+        kwargs: dict[str, Any] = {
+            "include_dashboard": False,
+            "log_to_driver": False,
+            "logging_level": logging.ERROR,
+        }
         if address is None:
             kwargs["num_cpus"] = workers
         ray.init(address=address, **kwargs)

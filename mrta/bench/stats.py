@@ -38,13 +38,19 @@ def describe(values: Sequence[float] | np.ndarray) -> dict[str, float]:
     if x.size == 0:
         nan = float("nan")
         return {"n": 0, "mean": nan, "median": nan, "std": nan, "min": nan, "max": nan}
-    return {"n": int(x.size), "mean": float(x.mean()), "median": float(np.median(x)),
-            "std": float(x.std(ddof=1)) if x.size > 1 else float("nan"),
-            "min": float(x.min()), "max": float(x.max())}
+    return {
+        "n": int(x.size),
+        "mean": float(x.mean()),
+        "median": float(np.median(x)),
+        "std": float(x.std(ddof=1)) if x.size > 1 else float("nan"),
+        "min": float(x.min()),
+        "max": float(x.max()),
+    }
 
 
-def paired_tests(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) \
-        -> dict[str, float]:
+def paired_tests(
+    a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray
+) -> dict[str, float]:
     """Paired t-test and Wilcoxon signed-rank test of ``a`` against ``b`` (same scenarios).
 
     Returns n, mean_diff (mean of a - b), t_statistic, t_pvalue, w_statistic, w_pvalue; the
@@ -55,8 +61,14 @@ def paired_tests(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarra
     if x.shape != y.shape or x.ndim != 1:
         raise ValueError(f"paired samples: shapes {x.shape} and {y.shape} must be equal and 1-D")
     nan = float("nan")
-    out = {"n": int(x.size), "mean_diff": float(np.mean(x - y)) if x.size else nan,
-           "t_statistic": nan, "t_pvalue": nan, "w_statistic": nan, "w_pvalue": nan}
+    out = {
+        "n": int(x.size),
+        "mean_diff": float(np.mean(x - y)) if x.size else nan,
+        "t_statistic": nan,
+        "t_pvalue": nan,
+        "w_statistic": nan,
+        "w_pvalue": nan,
+    }
     if x.size < 2:
         return out
     diff = x - y
@@ -76,12 +88,16 @@ def paired_tests(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarra
 
 
 def _completion(rows: Sequence[dict[str, Any]], size: str, allocator: str) -> dict[str, float]:
-    return {r["scenario"]: float(r["completion_rate"]) for r in rows
-            if r["size"] == size and r["allocator"] == allocator}
+    return {
+        r["scenario"]: float(r["completion_rate"])
+        for r in rows
+        if r["size"] == size and r["allocator"] == allocator
+    }
 
 
-def completion_stats(rows: Sequence[dict[str, Any]], sizes: Sequence[str],
-                     allocators: Sequence[str]) -> list[dict[str, Any]]:
+def completion_stats(
+    rows: Sequence[dict[str, Any]], sizes: Sequence[str], allocators: Sequence[str]
+) -> list[dict[str, Any]]:
     """Per size and allocator: the :func:`describe` of its completion rates (fractions)."""
     out = []
     for size in sizes:
@@ -91,8 +107,9 @@ def completion_stats(rows: Sequence[dict[str, Any]], sizes: Sequence[str],
     return out
 
 
-def pairwise_tests(rows: Sequence[dict[str, Any]], sizes: Sequence[str],
-                   allocators: Sequence[str]) -> list[dict[str, Any]]:
+def pairwise_tests(
+    rows: Sequence[dict[str, Any]], sizes: Sequence[str], allocators: Sequence[str]
+) -> list[dict[str, Any]]:
     """Per size, every pair (a, b) of allocators in the given order: :func:`paired_tests`.
 
     Pairs are formed on the scenarios both methods played; ``mean_diff`` is a - b.
@@ -108,8 +125,9 @@ def pairwise_tests(rows: Sequence[dict[str, Any]], sizes: Sequence[str],
     return out
 
 
-def timing_stats(rows: Sequence[dict[str, Any]], sizes: Sequence[str],
-                 allocators: Sequence[str]) -> list[dict[str, Any]]:
+def timing_stats(
+    rows: Sequence[dict[str, Any]], sizes: Sequence[str], allocators: Sequence[str]
+) -> list[dict[str, Any]]:
     """Per size and allocator: means over scenarios of the decision time per episode (s), per
     allocator call (s), and of the decisions and allocator calls per episode."""
     out = []
@@ -120,8 +138,15 @@ def timing_stats(rows: Sequence[dict[str, Any]], sizes: Sequence[str],
             def mean(column: str, rows_: list[dict[str, Any]] = mine) -> float:
                 return float(np.mean([r[column] for r in rows_])) if rows_ else math.nan
 
-            out.append({"size": size, "allocator": allocator, "n": len(mine),
-                        "total_s": mean("decision_time_total_s"),
-                        "per_decision_s": mean("decision_time_mean_s"),
-                        "decisions": mean("decisions"), "policy_calls": mean("policy_calls")})
+            out.append(
+                {
+                    "size": size,
+                    "allocator": allocator,
+                    "n": len(mine),
+                    "total_s": mean("decision_time_total_s"),
+                    "per_decision_s": mean("decision_time_mean_s"),
+                    "decisions": mean("decisions"),
+                    "policy_calls": mean("policy_calls"),
+                }
+            )
     return out

@@ -12,21 +12,36 @@ from mrta.commands._options import nonnegative_int, positive_float, positive_int
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("analyze", help="analyses of allocators (sinkhorn)")
     inner = p.add_subparsers(dest="analysis", metavar="ANALYSIS", required=True)
-    s = inner.add_parser("sinkhorn", help="Sinkhorn divergence of BiG-CAM vs BiG-MRTA weights",
-                         description="Average Sinkhorn divergence between a learned "
-                         "incentive's and BiG-MRTA's weight matrices over the same states, at "
-                         "every checkpoint of a folder (docs/sinkhorn.md has the definition).")
-    s.add_argument("--checkpoints", required=True, type=Path,
-                   help="folder of *.pt checkpoints (or a training run folder)")
+    s = inner.add_parser(
+        "sinkhorn",
+        help="Sinkhorn divergence of BiG-CAM vs BiG-MRTA weights",
+        description="Average Sinkhorn divergence between a learned "
+        "incentive's and BiG-MRTA's weight matrices over the same states, at "
+        "every checkpoint of a folder (docs/sinkhorn.md has the definition).",
+    )
+    s.add_argument(
+        "--checkpoints",
+        required=True,
+        type=Path,
+        help="folder of *.pt checkpoints (or a training run folder)",
+    )
     s.add_argument("--states", type=positive_int, default=1000, help="states (default 1000)")
     s.add_argument("--tasks", type=positive_int, default=50)
     s.add_argument("--robots", type=positive_int, default=6)
     s.add_argument("--seed", type=nonnegative_int, default=0)
-    s.add_argument("--reg", type=positive_float, default=0.05,
-                   help="entropic regularisation, km (default 0.05)")
+    s.add_argument(
+        "--reg",
+        type=positive_float,
+        default=0.05,
+        help="entropic regularisation, km (default 0.05)",
+    )
     s.add_argument("--incentive", default="bigcam", help="the learned incentive plugin")
-    s.add_argument("--out", type=Path, default=Path("results/sinkhorn"),
-                   help="output folder (sinkhorn.json, sinkhorn.csv, sinkhorn.png)")
+    s.add_argument(
+        "--out",
+        type=Path,
+        default=Path("results/sinkhorn"),
+        help="output folder (sinkhorn.json, sinkhorn.csv, sinkhorn.png)",
+    )
     s.add_argument("--no-progress", action="store_true")
     s.set_defaults(func=run)
 
@@ -36,14 +51,32 @@ def run(args: argparse.Namespace) -> int:
     from mrta.files import atomic_write, write_json
 
     checkpoints = sinkhorn.find_checkpoints(args.checkpoints)
-    results = sinkhorn.analyze(checkpoints, args.states, args.seed, args.reg, args.tasks,
-                               args.robots, args.incentive, progress=not args.no_progress)
+    results = sinkhorn.analyze(
+        checkpoints,
+        args.states,
+        args.seed,
+        args.reg,
+        args.tasks,
+        args.robots,
+        args.incentive,
+        progress=not args.no_progress,
+    )
     rows = [r.__dict__ for r in results]
-    write_json(args.out / "sinkhorn.json", {"states": args.states, "reg_km": args.reg,
-                                            "tasks": args.tasks, "robots": args.robots,
-                                            "seed": args.seed, "checkpoints": rows}, indent=1)
+    write_json(
+        args.out / "sinkhorn.json",
+        {
+            "states": args.states,
+            "reg_km": args.reg,
+            "tasks": args.tasks,
+            "robots": args.robots,
+            "seed": args.seed,
+            "checkpoints": rows,
+        },
+        indent=1,
+    )
     lines = ["checkpoint,steps,mean,std,states"] + [
-        f"{r.checkpoint},{r.steps},{r.mean:.6g},{r.std:.6g},{r.states}" for r in results]
+        f"{r.checkpoint},{r.steps},{r.mean:.6g},{r.std:.6g},{r.states}" for r in results
+    ]
     atomic_write(args.out / "sinkhorn.csv", lambda f: f.write("\n".join(lines) + "\n"))
     sinkhorn.plot(results, args.out / "sinkhorn.png")
     print(f"{'steps':>10}  {'mean (km)':>10}  {'std':>8}  states  checkpoint")

@@ -25,8 +25,9 @@ def _option(text: str) -> tuple[str, str, Any]:
     name, dot, rest = text.partition(".")
     key, eq, value = rest.partition("=")
     if not (name and dot and key and eq):
-        raise argparse.ArgumentTypeError(f"{text!r} must be ALLOCATOR.KEY=VALUE, e.g. "
-                                         "bigcam.checkpoint=runs/bigcam/model.pt")
+        raise argparse.ArgumentTypeError(
+            f"{text!r} must be ALLOCATOR.KEY=VALUE, e.g. bigcam.checkpoint=runs/bigcam/model.pt"
+        )
     try:
         parsed = json.loads(value)
     except ValueError:
@@ -36,47 +37,99 @@ def _option(text: str) -> tuple[str, str, Any]:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "benchmark", help="compare allocators on the paper's evaluation grid",
+        "benchmark",
+        help="compare allocators on the paper's evaluation grid",
         description="Play every allocator on the same scenario sets (the paper's 8 sizes x 100 "
         "scenarios by default), then write results.csv, summary.json, report.md and PNG plots "
         "to --out and print the tables. Scenario files are written once to --scenarios and "
-        "reused. Ctrl-C saves the rows done; --resume continues.")
-    p.add_argument("--quick", action="store_true",
-                   help="a few scenarios at the small sizes (50x6 50x12 100x12 100x24, 10 "
-                   "each; --sizes and --count override); output in results/quick")
-    p.add_argument("--sizes", type=_size, nargs="+", default=None, metavar="NTxNR",
-                   help="sizes N_TxN_R (default: the paper's 50x6 50x12 100x12 100x24 250x30 "
-                   "250x60 500x60 500x120)")
-    p.add_argument("--count", type=positive_int, default=None,
-                   help="scenarios per size (default 100)")
-    p.add_argument("--allocators", nargs="+", default=None, metavar="NAME",
-                   help="allocators to run (default: every installed incentive and policy; "
-                   "those that cannot be built are skipped with a warning)")
-    p.add_argument("--option", action="append", type=_option, default=[], dest="options",
-                   metavar="ALLOCATOR.KEY=VALUE",
-                   help="an option of one allocator (VALUE read as JSON if it parses, else "
-                   "text), e.g. bigcam.checkpoint=runs/bigcam/model.pt; repeatable")
-    p.add_argument("--scenarios", type=Path, default=Path("results/scenarios"),
-                   help="folder of the scenario sets (default results/scenarios)")
-    p.add_argument("--out", type=Path, default=None,
-                   help="output folder (default results/benchmark, or results/quick)")
-    p.add_argument("--seed", type=nonnegative_int, default=0,
-                   help="scenario k of each size has seed SEED + k (default 0)")
-    p.add_argument("--workers", type=positive_int, default=None,
-                   help="parallel workers (default: all cores)")
-    p.add_argument("--backend", choices=("serial", "process", "ray"), default=None,
-                   help="where episodes run (default process; ray with --address)")
-    p.add_argument("--address", default=None,
-                   help="Ray cluster address (ray backend; default: a local Ray instance)")
-    p.add_argument("--resume", action="store_true",
-                   help="keep the rows of an existing results.csv in --out; play the rest")
+        "reused. Ctrl-C saves the rows done; --resume continues.",
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="a few scenarios at the small sizes (50x6 50x12 100x12 100x24, 10 "
+        "each; --sizes and --count override); output in results/quick",
+    )
+    p.add_argument(
+        "--sizes",
+        type=_size,
+        nargs="+",
+        default=None,
+        metavar="NTxNR",
+        help="sizes N_TxN_R (default: the paper's 50x6 50x12 100x12 100x24 250x30 "
+        "250x60 500x60 500x120)",
+    )
+    p.add_argument(
+        "--count", type=positive_int, default=None, help="scenarios per size (default 100)"
+    )
+    p.add_argument(
+        "--allocators",
+        nargs="+",
+        default=None,
+        metavar="NAME",
+        help="allocators to run (default: every installed incentive and policy; "
+        "those that cannot be built are skipped with a warning)",
+    )
+    p.add_argument(
+        "--option",
+        action="append",
+        type=_option,
+        default=[],
+        dest="options",
+        metavar="ALLOCATOR.KEY=VALUE",
+        help="an option of one allocator (VALUE read as JSON if it parses, else "
+        "text), e.g. bigcam.checkpoint=runs/bigcam/model.pt; repeatable",
+    )
+    p.add_argument(
+        "--scenarios",
+        type=Path,
+        default=Path("results/scenarios"),
+        help="folder of the scenario sets (default results/scenarios)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default results/benchmark, or results/quick)",
+    )
+    p.add_argument(
+        "--seed",
+        type=nonnegative_int,
+        default=0,
+        help="scenario k of each size has seed SEED + k (default 0)",
+    )
+    p.add_argument(
+        "--workers", type=positive_int, default=None, help="parallel workers (default: all cores)"
+    )
+    p.add_argument(
+        "--backend",
+        choices=("serial", "process", "ray"),
+        default=None,
+        help="where episodes run (default process; ray with --address)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster address (ray backend; default: a local Ray instance)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the rows of an existing results.csv in --out; play the rest",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from mrta.bench import (PAPER_SIZES, QUICK_COUNT, QUICK_SIZES, BenchmarkConfig,
-                            BenchmarkInterrupted, run_benchmark)
+    from mrta.bench import (
+        PAPER_SIZES,
+        QUICK_COUNT,
+        QUICK_SIZES,
+        BenchmarkConfig,
+        BenchmarkInterrupted,
+        run_benchmark,
+    )
     from mrta.bench.grid import PAPER_COUNT
 
     backend = args.backend or ("ray" if args.address else "process")
@@ -89,21 +142,37 @@ def run(args: argparse.Namespace) -> int:
     count = args.count or (QUICK_COUNT if args.quick else PAPER_COUNT)
     out = args.out or Path("results/quick" if args.quick else "results/benchmark")
     config = BenchmarkConfig(
-        sizes=tuple(sizes), count=count, allocators=args.allocators, options=options,
-        scenarios=args.scenarios, out=out, seed=args.seed, backend=backend,
-        workers=args.workers, address=args.address, resume=args.resume,
+        sizes=tuple(sizes),
+        count=count,
+        allocators=args.allocators,
+        options=options,
+        scenarios=args.scenarios,
+        out=out,
+        seed=args.seed,
+        backend=backend,
+        workers=args.workers,
+        address=args.address,
+        resume=args.resume,
         progress=not args.no_progress,
         command=" ".join(["mrta"] + [shlex.quote(a) for a in sys.argv[1:]])
-        if sys.argv and sys.argv[0].endswith("mrta") else "mrta benchmark")
+        if sys.argv and sys.argv[0].endswith("mrta")
+        else "mrta benchmark",
+    )
     try:
         result = run_benchmark(config)
     except BenchmarkInterrupted as stop:
-        print(f"mrta benchmark: interrupted: {stop.done}/{stop.total} rows saved in "
-              f"{stop.path}; run the same command with --resume to continue", file=sys.stderr)
+        print(
+            f"mrta benchmark: interrupted: {stop.done}/{stop.total} rows saved in "
+            f"{stop.path}; run the same command with --resume to continue",
+            file=sys.stderr,
+        )
         return 130
     print(result.tables())
     print()
-    print(f"{result.episodes_run} episodes in {result.wall_time_s:.1f} s; wrote "
-          + ", ".join(str(result.files[k]) for k in ("csv", "summary", "report", "boxplot",
-                                                     "time_plot")))
+    print(
+        f"{result.episodes_run} episodes in {result.wall_time_s:.1f} s; wrote "
+        + ", ".join(
+            str(result.files[k]) for k in ("csv", "summary", "report", "boxplot", "time_plot")
+        )
+    )
     return 0

@@ -16,16 +16,26 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     reg = plugins.registry()
-    rows = [{"name": e.name, "kind": e.kind, "package": e.package, "version": e.version,
-             "plugin": e.plugin} for e in reg.all()]
+    rows = [
+        {
+            "name": e.name,
+            "kind": e.kind,
+            "package": e.package,
+            "version": e.version,
+            "plugin": e.plugin,
+        }
+        for e in reg.all()
+    ]
     if args.json:
         print(json.dumps(rows))
         return 0
     widths = [max([len(h)] + [len(r[h]) for r in rows]) for h in ("name", "kind", "package")]
     print(f"{'name':<{widths[0]}}  {'kind':<{widths[1]}}  {'package':<{widths[2]}}  version")
     for r in rows:
-        print(f"{r['name']:<{widths[0]}}  {r['kind']:<{widths[1]}}  {r['package']:<{widths[2]}}"
-              f"  {r['version']}")
+        print(
+            f"{r['name']:<{widths[0]}}  {r['kind']:<{widths[1]}}  {r['package']:<{widths[2]}}"
+            f"  {r['version']}"
+        )
     for name, why in sorted(reg.failed.items()):
         print(f"(plugin {name!r} failed to load: {why})")
     return 0

@@ -12,9 +12,12 @@ from mrta.scenario import Scenario, generate_scenario
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("run", help="run an allocator on a scenario",
-                       description="Run an allocator on a scenario file (--scenario) or on a "
-                       "generated one, and print completion rate, decisions and timings.")
+    p = sub.add_parser(
+        "run",
+        help="run an allocator on a scenario",
+        description="Run an allocator on a scenario file (--scenario) or on a "
+        "generated one, and print completion rate, decisions and timings.",
+    )
     p.add_argument("--allocator", default="bigmrta", help="allocator name (see mrta plugins)")
     p.add_argument("--matcher", default="hungarian", help="matcher of an incentive allocator")
     p.add_argument("--checkpoint", default=None, help="checkpoint of a learned allocator")
@@ -45,12 +48,18 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"allocator        {summary['allocator']}")
         print(f"scenario         {scenario.n_tasks} tasks, {scenario.n_robots} robots")
-        print(f"completion rate  {summary['completion_rate']:.4f} "
-              f"({len(episode.completed)}/{scenario.n_tasks} tasks)")
-        print(f"decisions        {summary['decisions']} ({summary['policy_calls']} asked of the "
-              "allocator)")
-        print(f"decision time    {summary['decision_time_total_s']:.4f} s total, "
-              f"{summary['decision_time_mean_s'] * 1e3:.4f} ms per decision")
+        print(
+            f"completion rate  {summary['completion_rate']:.4f} "
+            f"({len(episode.completed)}/{scenario.n_tasks} tasks)"
+        )
+        print(
+            f"decisions        {summary['decisions']} ({summary['policy_calls']} asked of the "
+            "allocator)"
+        )
+        print(
+            f"decision time    {summary['decision_time_total_s']:.4f} s total, "
+            f"{summary['decision_time_mean_s'] * 1e3:.4f} ms per decision"
+        )
         if args.trace is not None:
             print(f"trace            {args.trace}")
     return 0

@@ -28,70 +28,113 @@ MODELS = ("capam", "bigcam")
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "train", help="train CapAM or BiG-CAM with PPO",
+        "train",
+        help="train CapAM or BiG-CAM with PPO",
         description="Train a learned allocator with PPO (stable-baselines3) on generated "
         "scenarios. Writes OUT/config.json, OUT/curve.csv, OUT/checkpoints/step-N.pt "
         "(resumable) and OUT/model.pt. Ctrl-C saves a checkpoint; --resume OUT continues "
-        "exactly.")
+        "exactly.",
+    )
     p.add_argument("model", nargs="?", choices=MODELS, help="capam or bigcam")
-    p.add_argument("--out", type=Path, default=None,
-                   help="output folder (default runs/MODEL)")
-    p.add_argument("--resume", type=Path, default=None, metavar="DIR",
-                   help="continue the run in DIR from its latest checkpoint (its saved options "
-                   "are used; --steps may raise the total)")
-    p.add_argument("--steps", type=positive_int, default=None,
-                   help="total env steps (default 5000000)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default runs/MODEL)")
+    p.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="continue the run in DIR from its latest checkpoint (its saved options "
+        "are used; --steps may raise the total)",
+    )
+    p.add_argument(
+        "--steps", type=positive_int, default=None, help="total env steps (default 5000000)"
+    )
     add_generator_options(p)
     g = p.add_argument_group("PPO (defaults: the paper's settings)")
     g.add_argument("--n-envs", type=positive_int, default=1, help="vectorised envs (default 1)")
-    g.add_argument("--vec", choices=("dummy", "subproc"), default="dummy",
-                   help="envs in this process (dummy, default) or in subprocesses")
-    g.add_argument("--n-steps", type=positive_int, default=50_000,
-                   help="rollout buffer: env steps per update, all envs together (50000)")
-    g.add_argument("--batch-size", type=positive_int, default=10_000,
-                   help="PPO minibatch, states (10000)")
-    g.add_argument("--micro-batch", type=positive_int, default=1_000,
-                   help="states per backward pass, memory only (1000)")
-    g.add_argument("--epochs", type=positive_int, default=10,
-                   help="PPO epochs per update (10)")
+    g.add_argument(
+        "--vec",
+        choices=("dummy", "subproc"),
+        default="dummy",
+        help="envs in this process (dummy, default) or in subprocesses",
+    )
+    g.add_argument(
+        "--n-steps",
+        type=positive_int,
+        default=50_000,
+        help="rollout buffer: env steps per update, all envs together (50000)",
+    )
+    g.add_argument(
+        "--batch-size", type=positive_int, default=10_000, help="PPO minibatch, states (10000)"
+    )
+    g.add_argument(
+        "--micro-batch",
+        type=positive_int,
+        default=1_000,
+        help="states per backward pass, memory only (1000)",
+    )
+    g.add_argument("--epochs", type=positive_int, default=10, help="PPO epochs per update (10)")
     g.add_argument("--lr", type=positive_float, default=1e-4, help="Adam learning rate (1e-4)")
     g.add_argument("--gamma", type=probability, default=1.0, help="discount (1.0)")
     g.add_argument("--gae-lambda", type=probability, default=0.95, help="GAE lambda (0.95)")
     g.add_argument("--clip-range", type=positive_float, default=0.2, help="PPO clip (0.2)")
-    g.add_argument("--ent-coef", type=nonnegative_float, default=0.0,
-                   help="entropy bonus (0)")
+    g.add_argument("--ent-coef", type=nonnegative_float, default=0.0, help="entropy bonus (0)")
     g.add_argument("--vf-coef", type=positive_float, default=0.5, help="value loss weight (0.5)")
-    g.add_argument("--max-grad-norm", type=positive_float, default=0.5,
-                   help="gradient clipping (0.5)")
-    g.add_argument("--target-kl", type=positive_float, default=None,
-                   help="stop an update early past this KL (off)")
+    g.add_argument(
+        "--max-grad-norm", type=positive_float, default=0.5, help="gradient clipping (0.5)"
+    )
+    g.add_argument(
+        "--target-kl",
+        type=positive_float,
+        default=None,
+        help="stop an update early past this KL (off)",
+    )
     a = p.add_argument_group("network (defaults: the paper's)")
     a.add_argument("--hidden", type=positive_int, default=128, help="embedding width h (128)")
     a.add_argument("--layers", type=positive_int, default=2, help="GCAPS layers (2)")
     a.add_argument("--powers", type=positive_int, default=3, help="GCAPS moments P (3)")
-    a.add_argument("--hops", type=nonnegative_int, default=2,
-                   help="GCAPS Laplacian powers K (2)")
+    a.add_argument("--hops", type=nonnegative_int, default=2, help="GCAPS Laplacian powers K (2)")
     a.add_argument("--heads", type=positive_int, default=8, help="attention heads (8)")
     b = p.add_argument_group("BiG-CAM exploration")
-    b.add_argument("--exploration", choices=("sample", "epsilon"), default="sample",
-                   help="sample every feasible weight (default, exact log-probability) or the "
-                   "paper's epsilon-greedy")
-    b.add_argument("--epsilon", type=probability, default=0.2,
-                   help="epsilon of --exploration epsilon (0.2)")
-    b.add_argument("--greedy", choices=("mean", "median"), default="mean",
-                   help="deterministic weights: the LogNormal mean (default) or median")
+    b.add_argument(
+        "--exploration",
+        choices=("sample", "epsilon"),
+        default="sample",
+        help="sample every feasible weight (default, exact log-probability) or the "
+        "paper's epsilon-greedy",
+    )
+    b.add_argument(
+        "--epsilon", type=probability, default=0.2, help="epsilon of --exploration epsilon (0.2)"
+    )
+    b.add_argument(
+        "--greedy",
+        choices=("mean", "median"),
+        default="mean",
+        help="deterministic weights: the LogNormal mean (default) or median",
+    )
     c = p.add_argument_group("checkpoints and warm start")
-    c.add_argument("--checkpoint-every", type=nonnegative_int, default=0,
-                   help="also checkpoint every N steps (0: only the milestones and the end)")
-    c.add_argument("--init-from-expert", action="store_true",
-                   help="before PPO, fit the network on BiG-MRTA's decisions (CapAM) or "
-                   "weights (BiG-CAM)")
-    c.add_argument("--expert-episodes", type=positive_int, default=100,
-                   help="BiG-MRTA episodes of the warm start (100)")
-    c.add_argument("--expert-epochs", type=positive_int, default=20,
-                   help="epochs of the warm start fit (20)")
-    p.add_argument("--threads", type=nonnegative_int, default=0,
-                   help="torch CPU threads (0: torch's default)")
+    c.add_argument(
+        "--checkpoint-every",
+        type=nonnegative_int,
+        default=0,
+        help="also checkpoint every N steps (0: only the milestones and the end)",
+    )
+    c.add_argument(
+        "--init-from-expert",
+        action="store_true",
+        help="before PPO, fit the network on BiG-MRTA's decisions (CapAM) or weights (BiG-CAM)",
+    )
+    c.add_argument(
+        "--expert-episodes",
+        type=positive_int,
+        default=100,
+        help="BiG-MRTA episodes of the warm start (100)",
+    )
+    c.add_argument(
+        "--expert-epochs", type=positive_int, default=20, help="epochs of the warm start fit (20)"
+    )
+    p.add_argument(
+        "--threads", type=nonnegative_int, default=0, help="torch CPU threads (0: torch's default)"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -100,37 +143,66 @@ def run(args: argparse.Namespace) -> int:
     try:
         from mrta.rl import train as training
     except ImportError as exc:
-        raise ValueError(f"training needs torch and stable-baselines3 (pip install "
-                         f"'mrta[rl]'): {exc}") from None
+        raise ValueError(
+            f"training needs torch and stable-baselines3 (pip install 'mrta[rl]'): {exc}"
+        ) from None
     progress = not args.no_progress
     if args.resume is not None:
-        result = training.resume(args.resume, steps=args.steps,
-                                 threads=args.threads or None, progress=progress)
+        result = training.resume(
+            args.resume, steps=args.steps, threads=args.threads or None, progress=progress
+        )
     else:
         if args.model is None:
             raise ValueError("model: give capam or bigcam (or --resume DIR)")
         config = training.TrainConfig(
-            model=args.model, out=str(args.out or Path("runs") / args.model),
-            tasks=args.tasks, robots=args.robots, generator=generator_kwargs(args),
-            steps=args.steps or 5_000_000, seed=args.seed, n_envs=args.n_envs, vec=args.vec,
-            n_steps=args.n_steps, batch_size=args.batch_size, micro_batch=args.micro_batch,
-            epochs=args.epochs, lr=args.lr, gamma=args.gamma, gae_lambda=args.gae_lambda,
-            clip_range=args.clip_range, ent_coef=args.ent_coef, vf_coef=args.vf_coef,
-            max_grad_norm=args.max_grad_norm, target_kl=args.target_kl,
-            arch={"hidden": args.hidden, "layers": args.layers, "powers": args.powers,
-                  "hops": args.hops, "heads": args.heads},
-            exploration=args.exploration, epsilon=args.epsilon, greedy=args.greedy,
-            checkpoint_every=args.checkpoint_every, init_from_expert=args.init_from_expert,
-            expert_episodes=args.expert_episodes, expert_epochs=args.expert_epochs,
-            threads=args.threads)
+            model=args.model,
+            out=str(args.out or Path("runs") / args.model),
+            tasks=args.tasks,
+            robots=args.robots,
+            generator=generator_kwargs(args),
+            steps=args.steps or 5_000_000,
+            seed=args.seed,
+            n_envs=args.n_envs,
+            vec=args.vec,
+            n_steps=args.n_steps,
+            batch_size=args.batch_size,
+            micro_batch=args.micro_batch,
+            epochs=args.epochs,
+            lr=args.lr,
+            gamma=args.gamma,
+            gae_lambda=args.gae_lambda,
+            clip_range=args.clip_range,
+            ent_coef=args.ent_coef,
+            vf_coef=args.vf_coef,
+            max_grad_norm=args.max_grad_norm,
+            target_kl=args.target_kl,
+            arch={
+                "hidden": args.hidden,
+                "layers": args.layers,
+                "powers": args.powers,
+                "hops": args.hops,
+                "heads": args.heads,
+            },
+            exploration=args.exploration,
+            epsilon=args.epsilon,
+            greedy=args.greedy,
+            checkpoint_every=args.checkpoint_every,
+            init_from_expert=args.init_from_expert,
+            expert_episodes=args.expert_episodes,
+            expert_epochs=args.expert_epochs,
+            threads=args.threads,
+        )
         result = training.train(config, progress=progress)
     if result.interrupted:
         return 130
     curve = training.read_curve(result.curve_path)
     last = curve[-1] if curve else {}
     comp = last.get("completion_mean", "")
-    print(f"trained {result.steps} steps: mean completion of the last update's episodes "
-          f"{comp:.3f}" if isinstance(comp, float) else f"trained {result.steps} steps")
+    print(
+        f"trained {result.steps} steps: mean completion of the last update's episodes {comp:.3f}"
+        if isinstance(comp, float)
+        else f"trained {result.steps} steps"
+    )
     print(f"model       {result.model_path}")
     print(f"curve       {result.curve_path}")
     for path in result.checkpoints:

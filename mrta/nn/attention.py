@@ -56,8 +56,9 @@ class MultiHeadAttention(nn.Module):
         v = self.w_v(keys).unflatten(-1, split).transpose(1, 2)
         return k, v
 
-    def attend(self, query: torch.Tensor, k: torch.Tensor, v: torch.Tensor,
-               mask: torch.Tensor | None) -> torch.Tensor:
+    def attend(
+        self, query: torch.Tensor, k: torch.Tensor, v: torch.Tensor, mask: torch.Tensor | None
+    ) -> torch.Tensor:
         """Attention with projected keys; ``mask`` (B, N) or (B, Q, N) bool, True = attend."""
         q = self.w_q(query).unflatten(-1, (self.heads, self.dim // self.heads)).transpose(1, 2)
         bias = None
@@ -67,8 +68,9 @@ class MultiHeadAttention(nn.Module):
         out = F.scaled_dot_product_attention(q, k, v, attn_mask=bias)
         return self.w_o(out.transpose(1, 2).flatten(-2))
 
-    def forward(self, query: torch.Tensor, keys: torch.Tensor,
-                mask: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, query: torch.Tensor, keys: torch.Tensor, mask: torch.Tensor | None = None
+    ) -> torch.Tensor:
         k, v = self.project_keys(keys)
         return self.attend(query, k, v, mask)
 
@@ -101,8 +103,9 @@ class AttentionDecoder(nn.Module):
         k, v = self.glimpse.project_keys(keys)
         return DecoderKeys(k, v, self.w_k(keys))
 
-    def forward(self, query: torch.Tensor, keys: DecoderKeys,
-                mask: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, query: torch.Tensor, keys: DecoderKeys, mask: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """(B, Q, d) queries -> (B, Q, N) raw compatibility scores (unmasked values).
 
         ``mask`` (B, N) or (B, Q, N) bool restricts the glimpse to the keys a query may use.

@@ -52,35 +52,63 @@ class BiGCAMNet(nn.Module):
 
     kind = "bigcam"
 
-    def __init__(self, hidden: int = 128, layers: int = 2, powers: int = 3, hops: int = 2,
-                 heads: int = 8, mean_clip: float = 5.0, std_min: float = 0.01,
-                 std_max: float = 2.0) -> None:
+    def __init__(
+        self,
+        hidden: int = 128,
+        layers: int = 2,
+        powers: int = 3,
+        hops: int = 2,
+        heads: int = 8,
+        mean_clip: float = 5.0,
+        std_min: float = 0.01,
+        std_max: float = 2.0,
+    ) -> None:
         super().__init__()
-        self.arch = {"hidden": hidden, "layers": layers, "powers": powers, "hops": hops,
-                     "heads": heads, "mean_clip": mean_clip, "std_min": std_min,
-                     "std_max": std_max}
-        check_architecture("bigcam", self.arch, ("hidden", "layers", "powers", "hops", "heads"),
-                           ("mean_clip", "std_min", "std_max"))
+        self.arch = {
+            "hidden": hidden,
+            "layers": layers,
+            "powers": powers,
+            "hops": hops,
+            "heads": heads,
+            "mean_clip": mean_clip,
+            "std_min": std_min,
+            "std_max": std_max,
+        }
+        check_architecture(
+            "bigcam",
+            self.arch,
+            ("hidden", "layers", "powers", "hops", "heads"),
+            ("mean_clip", "std_min", "std_max"),
+        )
         if std_max <= std_min:
-            raise ValueError(f"bigcam architecture: std_max = {std_max} must be > std_min = "
-                             f"{std_min}")
-        self.mean_clip, self.std_min, self.std_max = float(mean_clip), float(std_min), \
-            float(std_max)
+            raise ValueError(
+                f"bigcam architecture: std_max = {std_max} must be > std_min = {std_min}"
+            )
+        self.mean_clip, self.std_min, self.std_max = (
+            float(mean_clip),
+            float(std_min),
+            float(std_max),
+        )
         self.task_encoder = GCAPSEncoder(TASK_FEATURES, hidden, layers, powers, hops)
         self.robot_encoder = GCAPSEncoder(ROBOT_FEATURES, hidden, layers, powers, hops)
         self.mean_decoder = AttentionDecoder(hidden, heads)
         self.std_decoder = AttentionDecoder(hidden, heads)
-        self.value_head = nn.Sequential(nn.Linear(2 * hidden + 1, hidden), nn.Tanh(),
-                                        nn.Linear(hidden, 1))
+        self.value_head = nn.Sequential(
+            nn.Linear(2 * hidden + 1, hidden), nn.Tanh(), nn.Linear(hidden, 1)
+        )
 
     def encode_tasks(self, x: ModelInputs) -> BiGCAMTasks:
         """The Task Graph Encoder's output and the decoders' key projections (cacheable)."""
         emb = self.task_encoder(task_node_features(x), x.task_mask)
-        return BiGCAMTasks(masked_mean(emb, x.task_mask), self.mean_decoder.precompute(emb),
-                           self.std_decoder.precompute(emb))
+        return BiGCAMTasks(
+            masked_mean(emb, x.task_mask),
+            self.mean_decoder.precompute(emb),
+            self.std_decoder.precompute(emb),
+        )
 
-    def forward_encoded(self, x: ModelInputs, tasks: BiGCAMTasks
-                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward_encoded(
+        self, x: ModelInputs, tasks: BiGCAMTasks
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(B, R, T) mu and sigma of log W, and (B,) values."""
         robots = self.robot_encoder(robot_node_features(x), x.robot_mask)
         edges = x.bigraph_mask & x.task_mask.unsqueeze(1)
@@ -89,8 +117,9 @@ class BiGCAMNet(nn.Module):
         u_sigma = self.std_decoder(robots, tasks.std_keys, glimpse)
         mu = self.mean_clip * torch.tanh(u_mu / self.mean_clip)
         sigma = self.std_min + (self.std_max - self.std_min) * torch.sigmoid(u_sigma - _STD_OFFSET)
-        value = self.value_head(torch.cat([tasks.pooled, masked_mean(robots, x.robot_mask),
-                                           x.time], -1)).squeeze(-1)
+        value = self.value_head(
+            torch.cat([tasks.pooled, masked_mean(robots, x.robot_mask), x.time], -1)
+        ).squeeze(-1)
         return mu, sigma, value
 
     def forward(self, x: ModelInputs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -102,8 +131,9 @@ def edge_mask(x: ModelInputs) -> torch.Tensor:
     return x.bigraph_mask & x.task_mask.unsqueeze(1) & x.robot_mask.unsqueeze(-1)
 
 
-def log_prob(log_weights: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor,
-             edges: torch.Tensor) -> torch.Tensor:
+def log_prob(
+    log_weights: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor, edges: torch.Tensor
+) -> torch.Tensor:
     """(B,) log-density of the weight matrix ``W = exp(log_weights)`` under independent
     LogNormal(mu, sigma) edges, summed over ``edges`` (the feasible pairs; others ignored).
 
@@ -123,8 +153,7 @@ def entropy(sigma: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
     return ((0.5 + _HALF_LOG_2PI + torch.log(sigma)) * edges.to(sigma.dtype)).sum((-2, -1))
 
 
-def greedy_log_weights(mu: torch.Tensor, sigma: torch.Tensor, greedy: str = "mean"
-                       ) -> torch.Tensor:
+def greedy_log_weights(mu: torch.Tensor, sigma: torch.Tensor, greedy: str = "mean") -> torch.Tensor:
     """log of the deterministic weights: the LogNormal mean (``mu + sigma^2/2``) or median."""
     if greedy == "mean":
         return mu + 0.5 * sigma * sigma

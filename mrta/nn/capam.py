@@ -31,23 +31,35 @@ class CapAMTasks(NamedTuple):
     keys: DecoderKeys  # pointer keys over [depot; tasks]
 
 
-def check_architecture(name: str, arch: dict[str, Any], ints: tuple[str, ...],
-                       floats: tuple[str, ...]) -> None:
+def check_architecture(
+    name: str, arch: dict[str, Any], ints: tuple[str, ...], floats: tuple[str, ...]
+) -> None:
     """ValueError naming the first hyperparameter that is not a valid number."""
     for key in ints:
         value = arch[key]
-        if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "hops"
-                                                                            else 1):
-            raise ValueError(f"{name} architecture: {key} = {value!r} must be an integer >= "
-                             f"{0 if key == 'hops' else 1}")
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int)
+            or value < (0 if key == "hops" else 1)
+        ):
+            raise ValueError(
+                f"{name} architecture: {key} = {value!r} must be an integer >= "
+                f"{0 if key == 'hops' else 1}"
+            )
     for key in floats:
         value = arch[key]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-                not math.isfinite(value) or value <= 0:
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float))
+            or not math.isfinite(value)
+            or value <= 0
+        ):
             raise ValueError(f"{name} architecture: {key} = {value!r} must be a number > 0")
     if arch["hidden"] % arch["heads"]:
-        raise ValueError(f"{name} architecture: hidden = {arch['hidden']} must be divisible "
-                         f"by heads = {arch['heads']}")
+        raise ValueError(
+            f"{name} architecture: hidden = {arch['hidden']} must be divisible "
+            f"by heads = {arch['heads']}"
+        )
 
 
 class CapAMNet(nn.Module):
@@ -64,13 +76,27 @@ class CapAMNet(nn.Module):
 
     kind = "capam"
 
-    def __init__(self, hidden: int = 128, layers: int = 2, powers: int = 3, hops: int = 2,
-                 heads: int = 8, clip: float = 10.0) -> None:
+    def __init__(
+        self,
+        hidden: int = 128,
+        layers: int = 2,
+        powers: int = 3,
+        hops: int = 2,
+        heads: int = 8,
+        clip: float = 10.0,
+    ) -> None:
         super().__init__()
-        self.arch = {"hidden": hidden, "layers": layers, "powers": powers, "hops": hops,
-                     "heads": heads, "clip": clip}
-        check_architecture("capam", self.arch, ("hidden", "layers", "powers", "hops", "heads"),
-                           ("clip",))
+        self.arch = {
+            "hidden": hidden,
+            "layers": layers,
+            "powers": powers,
+            "hops": hops,
+            "heads": heads,
+            "clip": clip,
+        }
+        check_architecture(
+            "capam", self.arch, ("hidden", "layers", "powers", "hops", "heads"), ("clip",)
+        )
         self.clip = float(clip)
         self.task_encoder = GCAPSEncoder(TASK_FEATURES, hidden, layers, powers, hops)
         self.depot_key = nn.Parameter(torch.randn(hidden) / math.sqrt(hidden))
@@ -78,18 +104,21 @@ class CapAMNet(nn.Module):
         self.peers = MultiHeadAttention(hidden, heads)
         self.context = nn.Linear(3 * hidden + 1, hidden)
         self.decoder = AttentionDecoder(hidden, heads)
-        self.value_head = nn.Sequential(nn.Linear(2 * hidden + 1, hidden), nn.Tanh(),
-                                        nn.Linear(hidden, 1))
+        self.value_head = nn.Sequential(
+            nn.Linear(2 * hidden + 1, hidden), nn.Tanh(), nn.Linear(hidden, 1)
+        )
 
     def encode_tasks(self, x: ModelInputs) -> CapAMTasks:
         """The task graph encoding (cache it while the live tasks' features do not change)."""
         emb = self.task_encoder(task_node_features(x), x.task_mask)
         depot = self.depot_key.expand(emb.shape[0], 1, -1)
-        return CapAMTasks(masked_mean(emb, x.task_mask),
-                          self.decoder.precompute(torch.cat([depot, emb], 1)))
+        return CapAMTasks(
+            masked_mean(emb, x.task_mask), self.decoder.precompute(torch.cat([depot, emb], 1))
+        )
 
-    def forward_encoded(self, x: ModelInputs, tasks: CapAMTasks
-                        ) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward_encoded(
+        self, x: ModelInputs, tasks: CapAMTasks
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, 1 + T) log-probabilities (-inf on infeasible actions) and (B,) values."""
         robots = self.robot_embed(robot_node_features(x))  # (B, R, h)
         decider = robots[torch.arange(robots.shape[0]), x.robot]  # (B, h)

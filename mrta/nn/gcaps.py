@@ -69,8 +69,9 @@ class GCAPSLayer(nn.Module):
         # W_{p,k} for every (p, k), stacked: input (P d_in), output ((K + 1) d_out).
         self.linear = nn.Linear(powers * in_dim, (hops + 1) * out_dim)
 
-    def forward(self, h: torch.Tensor, adjacency: torch.Tensor, inv_degree: torch.Tensor,
-                mask: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, h: torch.Tensor, adjacency: torch.Tensor, inv_degree: torch.Tensor, mask: torch.Tensor
+    ) -> torch.Tensor:
         """(B, N, d_in) -> (B, N, d_out); ``adjacency`` (B, N, N) masked, ``inv_degree``
         (B, N, 1) from :func:`inverse_degree`, ``mask`` (B, N) bool."""
         moments = [h]
@@ -96,25 +97,29 @@ class GCAPSEncoder(nn.Module):
         hops: K of every layer.
     """
 
-    def __init__(self, in_dim: int, hidden: int = 128, layers: int = 2, powers: int = 3,
-                 hops: int = 2) -> None:
+    def __init__(
+        self, in_dim: int, hidden: int = 128, layers: int = 2, powers: int = 3, hops: int = 2
+    ) -> None:
         super().__init__()
         if layers < 1:
             raise ValueError(f"layers: {layers} must be >= 1")
         dims = [in_dim] + [hidden] * layers
-        self.layers = nn.ModuleList(GCAPSLayer(a, b, powers, hops)
-                                    for a, b in itertools.pairwise(dims))
+        self.layers = nn.ModuleList(
+            GCAPSLayer(a, b, powers, hops) for a, b in itertools.pairwise(dims)
+        )
         self.hidden = hidden
 
-    def forward(self, features: torch.Tensor, mask: torch.Tensor,
-                graph_features: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, features: torch.Tensor, mask: torch.Tensor, graph_features: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """(B, N, F) node features, (B, N) bool mask -> (B, N, h) embeddings (0 at masked).
 
         ``graph_features`` (default ``features``) define the edge weights
         ``1 / (1 + ||delta_i - delta_j||)`` (the paper's Omega).
         """
-        adjacency = similarity_adjacency(features if graph_features is None else graph_features,
-                                         mask)
+        adjacency = similarity_adjacency(
+            features if graph_features is None else graph_features, mask
+        )
         inv_degree = inverse_degree(adjacency)
         h = features * mask.unsqueeze(-1).to(features.dtype)
         for layer in self.layers:

@@ -41,8 +41,12 @@ class ModelInputs(NamedTuple):
         return int(self.task_features.shape[0])
 
 
-def live_task_mask(task_feats: torch.Tensor, task_mask: torch.Tensor, time: torch.Tensor,
-                   bigraph_mask: torch.Tensor) -> torch.Tensor:
+def live_task_mask(
+    task_feats: torch.Tensor,
+    task_mask: torch.Tensor,
+    time: torch.Tensor,
+    bigraph_mask: torch.Tensor,
+) -> torch.Tensor:
     """(B, T) bool: real tasks with unreserved demand and a deadline not yet passed, or that
     some robot can still serve (a guard against rounding at the deadline)."""
     alive = (task_feats[..., 3] > 0) & (task_feats[..., 2] >= time)
@@ -59,10 +63,16 @@ def from_observation(obs: dict[str, torch.Tensor]) -> ModelInputs:
     if "depot" not in obs:
         raise ValueError("observation: no 'depot' key; wrap the env in mrta.rl.envs.TrainingEnv")
     return ModelInputs(
-        task_features=tf, task_mask=task_mask,
-        robot_features=obs["robot_features"].float(), robot_mask=obs["robot_mask"] > 0.5,
-        robot=obs["robot"].reshape(-1).round().long(), bigraph_mask=bigraph,
-        action_mask=obs["action_mask"] > 0.5, time=time, depot=obs["depot"].float())
+        task_features=tf,
+        task_mask=task_mask,
+        robot_features=obs["robot_features"].float(),
+        robot_mask=obs["robot_mask"] > 0.5,
+        robot=obs["robot"].reshape(-1).round().long(),
+        bigraph_mask=bigraph,
+        action_mask=obs["action_mask"] > 0.5,
+        time=time,
+        depot=obs["depot"].float(),
+    )
 
 
 def from_state(state: Any, robot: int | None = None) -> ModelInputs:
@@ -78,45 +88,58 @@ def from_state(state: Any, robot: int | None = None) -> ModelInputs:
     action_mask[0, 1:] = feasible[0, max(robot, 0)] if robot >= 0 else False
     task_mask = live_task_mask(tf, torch.ones(1, n_t, dtype=torch.bool), time, feasible)
     return ModelInputs(
-        task_features=tf, task_mask=task_mask, robot_features=rf,
+        task_features=tf,
+        task_mask=task_mask,
+        robot_features=rf,
         robot_mask=torch.ones(1, n_r, dtype=torch.bool),
-        robot=torch.tensor([max(robot, 0)], dtype=torch.int64), bigraph_mask=feasible,
-        action_mask=action_mask, time=time,
-        depot=torch.from_numpy(np.asarray(state.depot, dtype=np.float32)).reshape(1, 2))
+        robot=torch.tensor([max(robot, 0)], dtype=torch.int64),
+        bigraph_mask=feasible,
+        action_mask=action_mask,
+        time=time,
+        depot=torch.from_numpy(np.asarray(state.depot, dtype=np.float32)).reshape(1, 2),
+    )
 
 
-def select(inputs: ModelInputs, tasks: torch.Tensor | None = None,
-           robots: torch.Tensor | None = None) -> ModelInputs:
+def select(
+    inputs: ModelInputs, tasks: torch.Tensor | None = None, robots: torch.Tensor | None = None
+) -> ModelInputs:
     """The sub-problem of one state (B = 1) on the task and robot indices given (sorted).
 
     The deciding robot must be among ``robots``; its index is renumbered.
     """
     x = inputs
     if tasks is not None:
-        x = x._replace(task_features=x.task_features[:, tasks], task_mask=x.task_mask[:, tasks],
-                       bigraph_mask=x.bigraph_mask[:, :, tasks],
-                       action_mask=torch.cat([x.action_mask[:, :1],
-                                              x.action_mask[:, 1:][:, tasks]], 1))
+        x = x._replace(
+            task_features=x.task_features[:, tasks],
+            task_mask=x.task_mask[:, tasks],
+            bigraph_mask=x.bigraph_mask[:, :, tasks],
+            action_mask=torch.cat([x.action_mask[:, :1], x.action_mask[:, 1:][:, tasks]], 1),
+        )
     if robots is not None:
         where = torch.nonzero(robots == x.robot[0]).flatten()
         if where.numel() != 1:
             raise ValueError(f"robots: the deciding robot {int(x.robot[0])} must be selected")
-        x = x._replace(robot_features=x.robot_features[:, robots],
-                       robot_mask=x.robot_mask[:, robots], bigraph_mask=x.bigraph_mask[:, robots],
-                       robot=where)
+        x = x._replace(
+            robot_features=x.robot_features[:, robots],
+            robot_mask=x.robot_mask[:, robots],
+            bigraph_mask=x.bigraph_mask[:, robots],
+            robot=where,
+        )
     return x
 
 
 def task_node_features(x: ModelInputs) -> torch.Tensor:
     """(B, T, 4): task x, y relative to the depot (km), deadline, unreserved demand."""
-    return torch.cat([x.task_features[..., :2] - x.depot.unsqueeze(1), x.task_features[..., 2:]],
-                     -1)
+    return torch.cat(
+        [x.task_features[..., :2] - x.depot.unsqueeze(1), x.task_features[..., 2:]], -1
+    )
 
 
 def robot_node_features(x: ModelInputs) -> torch.Tensor:
     """(B, R, 5): robot destination relative to the depot (km), range, payload, next time."""
-    return torch.cat([x.robot_features[..., :2] - x.depot.unsqueeze(1),
-                      x.robot_features[..., 2:]], -1)
+    return torch.cat(
+        [x.robot_features[..., :2] - x.depot.unsqueeze(1), x.robot_features[..., 2:]], -1
+    )
 
 
 def live_inputs(state: Any, robot: int | None = None) -> tuple[ModelInputs, torch.Tensor]:
@@ -139,8 +162,7 @@ class TaskCache:
 
     def get(self, x: ModelInputs, live: torch.Tensor, encode: Any) -> Any:
         """``encode(x)``, or its cached value for the same live tasks (B = 1 inputs)."""
-        key = (live.numpy().tobytes(), x.task_features.numpy().tobytes(),
-               x.depot.numpy().tobytes())
+        key = (live.numpy().tobytes(), x.task_features.numpy().tobytes(), x.depot.numpy().tobytes())
         if key != self.key:
             self.value, self.key = encode(x), key
         return self.value

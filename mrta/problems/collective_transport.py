@@ -145,8 +145,10 @@ class State:
         A task's column changes as a whole only when it becomes fully reserved (its column of
         ``feasible`` turns False); every other change is a robot's row.
         """
-        return ((self._row_version > version).nonzero()[0],
-                (self._col_version > version).nonzero()[0])
+        return (
+            (self._row_version > version).nonzero()[0],
+            (self._col_version > version).nonzero()[0],
+        )
 
     def completed(self) -> np.ndarray:
         """(N_T,) bool: tasks whose whole demand has been delivered (so far)."""
@@ -224,12 +226,16 @@ class CollectiveTransport(Problem):
         if robot != state.robot:
             raise ValueError(f"robot {robot}: it is robot {state.robot}'s turn to decide")
         if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
-            raise ValueError(f"robot {robot} at t={state.time:.3f} s: action {action!r} must "
-                             "be an int (0 = depot, 1..N_T = task)")
+            raise ValueError(
+                f"robot {robot} at t={state.time:.3f} s: action {action!r} must "
+                "be an int (0 = depot, 1..N_T = task)"
+            )
         action = int(action)
         if not 0 <= action <= state.n_tasks:
-            raise ValueError(f"robot {robot} at t={state.time:.3f} s: action {action} is not "
-                             f"0 (depot) or a task 1..{state.n_tasks}")
+            raise ValueError(
+                f"robot {robot} at t={state.time:.3f} s: action {action} is not "
+                f"0 (depot) or a task 1..{state.n_tasks}"
+            )
         t = state.time
         node = int(state._node[robot])
         reward = 0.0
@@ -250,8 +256,10 @@ class CollectiveTransport(Problem):
         else:
             task = action - 1
             if not state._feasible[robot, task]:
-                raise ValueError(f"robot {robot} at t={t:.3f} s: task {action} is not feasible "
-                                 f"({self.why_infeasible(state, robot, action)})")
+                raise ValueError(
+                    f"robot {robot} at t={t:.3f} s: task {action} is not feasible "
+                    f"({self.why_infeasible(state, robot, action)})"
+                )
             delivered = int(min(state._payload[robot], state._unreserved[task]))
             state._payload[robot] -= delivered
             state._unreserved[task] -= delivered
@@ -269,8 +277,13 @@ class CollectiveTransport(Problem):
         state._next_time[robot] = arrival
         state._queue_time[robot] = arrival
         state._update_row(robot)
-        record = {"time": t, "robot": robot, "action": action, "delivered": delivered,
-                  "arrival": arrival}
+        record = {
+            "time": t,
+            "robot": robot,
+            "action": action,
+            "delivered": delivered,
+            "arrival": arrival,
+        }
         return record, reward
 
     @staticmethod
@@ -284,11 +297,15 @@ class CollectiveTransport(Problem):
         if state._payload[robot] <= 0:
             return "the robot's payload is empty"
         if state._arrival[robot, task] > state.scenario.deadline[task]:
-            return (f"arrival {state._arrival[robot, task]:.3f} s is after the deadline "
-                    f"{state.scenario.deadline[task]:.3f} s")
-        return (f"the trip there and home needs "
-                f"{state._range[robot] - state._margin[robot, task]:.4f} km but only "
-                f"{state._range[robot]:.4f} km of range is left")
+            return (
+                f"arrival {state._arrival[robot, task]:.3f} s is after the deadline "
+                f"{state.scenario.deadline[task]:.3f} s"
+            )
+        return (
+            f"the trip there and home needs "
+            f"{state._range[robot] - state._margin[robot, task]:.4f} km but only "
+            f"{state._range[robot]:.4f} km of range is left"
+        )
 
     @staticmethod
     def _retire(state: State, robot: int) -> None:

@@ -37,7 +37,7 @@ from mrta.files import atomic_write
 FORMAT = "mrta-checkpoint/1"
 MODELS = ("capam", "bigcam")
 #: Largest checkpoint file read (bytes).
-MAX_BYTES = 2 * 1024 ** 3
+MAX_BYTES = 2 * 1024**3
 
 
 @dataclass
@@ -79,11 +79,17 @@ def save_checkpoint(path: str | os.PathLike[str], checkpoint: Checkpoint) -> Pat
     tensors = {f"model.{k}": v.detach().cpu().clone() for k, v in checkpoint.weights.items()}
     for name, tensor in checkpoint.tensors.items():
         tensors[name] = tensor.detach().cpu().clone()
-    meta = json.dumps({"model": checkpoint.model, "arch": checkpoint.arch,
-                       "training": checkpoint.training, "resume": checkpoint.resume},
-                      allow_nan=False, sort_keys=True)
-    payload = {"format": FORMAT, "meta": meta, "tensors": tensors,
-               "digest": _digest(meta, tensors)}
+    meta = json.dumps(
+        {
+            "model": checkpoint.model,
+            "arch": checkpoint.arch,
+            "training": checkpoint.training,
+            "resume": checkpoint.resume,
+        },
+        allow_nan=False,
+        sort_keys=True,
+    )
+    payload = {"format": FORMAT, "meta": meta, "tensors": tensors, "digest": _digest(meta, tensors)}
     buffer = io.BytesIO()
     torch.save(payload, buffer)
     data = buffer.getvalue()
@@ -100,27 +106,31 @@ def load_checkpoint(path: str | os.PathLike[str], model: str | None = None) -> C
     if path.is_dir():
         raise ValueError(f"checkpoint {path}: is a folder, not a checkpoint file")
     if size > MAX_BYTES:
-        raise ValueError(f"checkpoint {path}: {size} bytes is larger than the {MAX_BYTES} "
-                         "allowed")
+        raise ValueError(f"checkpoint {path}: {size} bytes is larger than the {MAX_BYTES} allowed")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - every reader failure means the same to a user
+    except Exception as exc:
         first = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else ""
-        raise ValueError(f"checkpoint {path}: not a readable mrta checkpoint (truncated, "
-                         f"corrupt or not a torch file: {type(exc).__name__}: {first})") from None
+        raise ValueError(
+            f"checkpoint {path}: not a readable mrta checkpoint (truncated, "
+            f"corrupt or not a torch file: {type(exc).__name__}: {first})"
+        ) from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
         raise ValueError(f"checkpoint {path}: format {found!r} is not {FORMAT!r}")
-    meta_text, tensors, digest = payload.get("meta"), payload.get("tensors"), \
-        payload.get("digest")
-    if not isinstance(meta_text, str) or not isinstance(tensors, dict) or \
-            not isinstance(digest, str) or \
-            not all(isinstance(k, str) and isinstance(v, torch.Tensor)
-                    for k, v in tensors.items()):
+    meta_text, tensors, digest = payload.get("meta"), payload.get("tensors"), payload.get("digest")
+    if (
+        not isinstance(meta_text, str)
+        or not isinstance(tensors, dict)
+        or not isinstance(digest, str)
+        or not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in tensors.items())
+    ):
         raise ValueError(f"checkpoint {path}: malformed (meta, tensors or digest missing)")
     if _digest(meta_text, tensors) != digest:
-        raise ValueError(f"checkpoint {path}: digest mismatch: the file was modified or "
-                         "corrupted after it was written")
+        raise ValueError(
+            f"checkpoint {path}: digest mismatch: the file was modified or "
+            "corrupted after it was written"
+        )
     try:
         meta = json.loads(meta_text)
         name, arch = meta["model"], meta["arch"]
@@ -130,9 +140,8 @@ def load_checkpoint(path: str | os.PathLike[str], model: str | None = None) -> C
     if name not in MODELS or not isinstance(arch, dict):
         raise ValueError(f"checkpoint {path}: model {name!r} is not one of {', '.join(MODELS)}")
     if model is not None and name != model:
-        raise ValueError(f"checkpoint {path}: holds a {name!r} model, not {model!r} "
-                         "(incompatible)")
-    weights = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
+        raise ValueError(f"checkpoint {path}: holds a {name!r} model, not {model!r} (incompatible)")
+    weights = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
     rest = {k: v for k, v in tensors.items() if not k.startswith("model.")}
     return Checkpoint(name, arch, weights, training, resume, rest)
 
@@ -141,9 +150,11 @@ def network_class(model: str) -> type[nn.Module]:
     """The network class of ``model``."""
     if model == "capam":
         from mrta.nn.capam import CapAMNet
+
         return CapAMNet
     if model == "bigcam":
         from mrta.nn.bigcam import BiGCAMNet
+
         return BiGCAMNet
     raise ValueError(f"model: {model!r} must be one of {', '.join(MODELS)}")
 
@@ -154,19 +165,25 @@ def build_network(checkpoint: Checkpoint, source: str = "checkpoint") -> nn.Modu
     try:
         net = cls(**checkpoint.arch)
     except TypeError as exc:
-        raise ValueError(f"{source}: architecture {checkpoint.arch} does not fit "
-                         f"{cls.__name__} ({exc}): incompatible") from None
+        raise ValueError(
+            f"{source}: architecture {checkpoint.arch} does not fit "
+            f"{cls.__name__} ({exc}): incompatible"
+        ) from None
     expected = net.state_dict()
     missing = sorted(set(expected) - set(checkpoint.weights))
     unexpected = sorted(set(checkpoint.weights) - set(expected))
     if missing or unexpected:
-        raise ValueError(f"{source}: weights do not fit the {checkpoint.model} architecture "
-                         f"(missing {missing[:3]}, unexpected {unexpected[:3]}): incompatible")
+        raise ValueError(
+            f"{source}: weights do not fit the {checkpoint.model} architecture "
+            f"(missing {missing[:3]}, unexpected {unexpected[:3]}): incompatible"
+        )
     for key, tensor in checkpoint.weights.items():
         if tensor.shape != expected[key].shape or tensor.dtype != expected[key].dtype:
-            raise ValueError(f"{source}: weight {key} has shape {tuple(tensor.shape)} "
-                             f"{tensor.dtype}, the architecture needs "
-                             f"{tuple(expected[key].shape)} {expected[key].dtype}: incompatible")
+            raise ValueError(
+                f"{source}: weight {key} has shape {tuple(tensor.shape)} "
+                f"{tensor.dtype}, the architecture needs "
+                f"{tuple(expected[key].shape)} {expected[key].dtype}: incompatible"
+            )
         if not torch.isfinite(tensor).all():
             raise ValueError(f"{source}: weight {key} is not finite")
     net.load_state_dict(checkpoint.weights)
@@ -193,8 +210,11 @@ def shipped_models(model: str) -> dict[str, Path]:
         return {}
     if not folder.is_dir():
         return {}
-    return {Path(entry.name).stem: Path(str(entry)) for entry in folder.iterdir()
-            if entry.name.endswith(".pt")}
+    return {
+        Path(entry.name).stem: Path(str(entry))
+        for entry in folder.iterdir()
+        if entry.name.endswith(".pt")
+    }
 
 
 def resolve_checkpoint(model: str, checkpoint: str | os.PathLike[str] | None) -> Path:
@@ -205,14 +225,18 @@ def resolve_checkpoint(model: str, checkpoint: str | os.PathLike[str] | None) ->
     a shipped model.
     """
     shipped = shipped_models(model)
-    how = (f"train one with `mrta train {model} --out runs/{model}` and pass "
-           f"checkpoint='runs/{model}/model.pt' (mrta run --allocator {model} --checkpoint "
-           f"runs/{model}/model.pt)")
+    how = (
+        f"train one with `mrta train {model} --out runs/{model}` and pass "
+        f"checkpoint='runs/{model}/model.pt' (mrta run --allocator {model} --checkpoint "
+        f"runs/{model}/model.pt)"
+    )
     if checkpoint is None:
         if "default" in shipped:
             return shipped["default"]
-        raise ValueError(f"{model}: no trained model is shipped with this installation "
-                         f"(mrta_plugins/{model}/models/default.pt is missing); {how}")
+        raise ValueError(
+            f"{model}: no trained model is shipped with this installation "
+            f"(mrta_plugins/{model}/models/default.pt is missing); {how}"
+        )
     path = Path(checkpoint)
     if path.is_file():
         return path
@@ -224,5 +248,7 @@ def resolve_checkpoint(model: str, checkpoint: str | os.PathLike[str] | None) ->
     if name in shipped:
         return shipped[name]
     known = ", ".join(sorted(shipped)) or "none"
-    raise ValueError(f"{model}: checkpoint {name!r} is neither a file nor a shipped model "
-                     f"(shipped: {known}); {how}")
+    raise ValueError(
+        f"{model}: checkpoint {name!r} is neither a file nor a shipped model "
+        f"(shipped: {known}); {how}"
+    )

@@ -47,22 +47,30 @@ class TrainingEnv(gym.Env):
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
-    def __init__(self, n_tasks: int = 50, n_robots: int = 6, *, action: str = "task",
-                 generator: dict[str, Any] | None = None, matcher: str = "hungarian") -> None:
+    def __init__(
+        self,
+        n_tasks: int = 50,
+        n_robots: int = 6,
+        *,
+        action: str = "task",
+        generator: dict[str, Any] | None = None,
+        matcher: str = "hungarian",
+    ) -> None:
         if action not in ACTIONS:
             raise ValueError(f"action: {action!r} must be one of {', '.join(ACTIONS)}")
         self.env = CollectiveTransportEnv(n_tasks, n_robots, generator=generator)
         self.action_kind = action
         self.max_tasks, self.max_robots = self.env.max_tasks, self.env.max_robots
-        obs_spaces = {k: v for k, v in self.env.observation_space.spaces.items()
-                      if k not in DROPPED_KEYS}
+        obs_spaces = {
+            k: v for k, v in self.env.observation_space.spaces.items() if k not in DROPPED_KEYS
+        }
         big = np.float32(1e6)
         obs_spaces["depot"] = spaces.Box(-big, big, (2,), np.float32)
         self.observation_space = spaces.Dict(obs_spaces)
         if action == "bigraph":
-            self.action_space = spaces.Box(-LOG_WEIGHT_LIMIT, LOG_WEIGHT_LIMIT,
-                                           (self.max_robots * self.max_tasks,),
-                                           np.float32)
+            self.action_space = spaces.Box(
+                -LOG_WEIGHT_LIMIT, LOG_WEIGHT_LIMIT, (self.max_robots * self.max_tasks,), np.float32
+            )
             self.matcher = plugins.create("matcher", matcher)
         else:
             self.action_space = self.env.action_space
@@ -70,8 +78,9 @@ class TrainingEnv(gym.Env):
         self._actions: list[int] = []
 
     # ---- Gymnasium API -----------------------------------------------------------------
-    def reset(self, *, seed: int | None = None,
-              options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict]:
         obs, info = self.env.reset(seed=seed, options=options)
         self._actions = []
         return self._convert(obs), info
@@ -88,7 +97,7 @@ class TrainingEnv(gym.Env):
         """The deciding robot's action from the log-weight matrix (flat or (R, T))."""
         state = self.env.state
         z = np.asarray(log_weights, dtype=np.float64).reshape(self.max_robots, self.max_tasks)
-        z = z[:state.n_robots, :state.n_tasks]
+        z = z[: state.n_robots, : state.n_tasks]
         weights = np.exp(np.clip(z, -LOG_WEIGHT_LIMIT, LOG_WEIGHT_LIMIT))
         weights *= state.feasible
         task = int(self.matcher.match(weights)[state.robot])
@@ -115,9 +124,12 @@ class TrainingEnv(gym.Env):
         """A JSON-ready description of the episode in progress and the generator's state."""
         if self.env.state is None:
             raise ValueError("resume_state: the env has not been reset")
-        return {"scenario": self.env.state.scenario.to_dict(), "actions": list(self._actions),
-                "generator": _jsonable(self.env.np_random.bit_generator.state),
-                "next_scenario": self.env._next_scenario}
+        return {
+            "scenario": self.env.state.scenario.to_dict(),
+            "actions": list(self._actions),
+            "generator": _jsonable(self.env.np_random.bit_generator.state),
+            "next_scenario": self.env._next_scenario,
+        }
 
     def restore(self, saved: dict[str, Any]) -> dict[str, np.ndarray]:
         """Rebuild the episode of :meth:`resume_state` (replaying its decisions); returns

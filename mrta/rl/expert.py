@@ -58,18 +58,29 @@ class ExpertData:
         return int(self.actions.size)
 
     def subset(self, index: np.ndarray) -> ExpertData:
-        return ExpertData({k: v[index] for k, v in self.observations.items()},
-                          self.actions[index], self.weights[index], self.returns[index],
-                          self.episode[index], self.matching[index])
+        return ExpertData(
+            {k: v[index] for k, v in self.observations.items()},
+            self.actions[index],
+            self.weights[index],
+            self.returns[index],
+            self.episode[index],
+            self.matching[index],
+        )
 
     def inputs(self, index: np.ndarray | slice | None = None) -> ModelInputs:
         index = slice(None) if index is None else index
-        return from_observation({k: torch.from_numpy(np.asarray(v[index]))
-                                 for k, v in self.observations.items()})
+        return from_observation(
+            {k: torch.from_numpy(np.asarray(v[index])) for k, v in self.observations.items()}
+        )
 
 
-def collect_expert_states(n_tasks: int = 50, n_robots: int = 6, episodes: int = 100,
-                          seed: int = 0, generator: dict[str, Any] | None = None) -> ExpertData:
+def collect_expert_states(
+    n_tasks: int = 50,
+    n_robots: int = 6,
+    episodes: int = 100,
+    seed: int = 0,
+    generator: dict[str, Any] | None = None,
+) -> ExpertData:
     """Play ``episodes`` BiG-MRTA episodes on generated scenarios (seeded) and record them."""
     if episodes < 2:
         raise ValueError(f"episodes: {episodes} must be >= 2 (one is held out)")
@@ -94,13 +105,19 @@ def collect_expert_states(n_tasks: int = 50, n_robots: int = 6, episodes: int = 
             rewards.append(reward)
         returns.extend(np.cumsum(rewards[::-1])[::-1].tolist())
     stacked = {k: np.stack([o[k] for o in obs_list]) for k in obs_list[0]}
-    return ExpertData(stacked, np.asarray(actions, np.int64), np.stack(weights),
-                      np.asarray(returns, np.float32), np.asarray(episode, np.int64),
-                      np.stack(matching).astype(np.int64))
+    return ExpertData(
+        stacked,
+        np.asarray(actions, np.int64),
+        np.stack(weights),
+        np.asarray(returns, np.float32),
+        np.asarray(episode, np.int64),
+        np.stack(matching).astype(np.int64),
+    )
 
 
-def matching_hinge(weights: torch.Tensor, data: ExpertData, index: np.ndarray, matcher: Any,
-                   margin: float) -> torch.Tensor:
+def matching_hinge(
+    weights: torch.Tensor, data: ExpertData, index: np.ndarray, matcher: Any, margin: float
+) -> torch.Tensor:
     """Structured hinge loss of the learned weights against the expert's matching.
 
     For each state: ``max_M [W(M) + margin [M gives the decider another task]] - W(M*)``
@@ -129,9 +146,15 @@ def matching_hinge(weights: torch.Tensor, data: ExpertData, index: np.ndarray, m
     return total / max(len(index), 1)
 
 
-def _losses(net: nn.Module, x: ModelInputs, data: ExpertData, index: np.ndarray,
-            std_target: float, hinge: float = 0.0, matcher: Any = None
-            ) -> tuple[torch.Tensor, torch.Tensor]:
+def _losses(
+    net: nn.Module,
+    x: ModelInputs,
+    data: ExpertData,
+    index: np.ndarray,
+    std_target: float,
+    hinge: float = 0.0,
+    matcher: Any = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """(imitation loss, value loss) of a batch."""
     returns = torch.from_numpy(data.returns[index])
     if net.kind == "capam":
@@ -148,8 +171,9 @@ def _losses(net: nn.Module, x: ModelInputs, data: ExpertData, index: np.ndarray,
         imitation = (((fitted - target) ** 2) * m).sum() / count
         imitation = imitation + (((torch.log(sigma) - np.log(std_target)) ** 2) * m).sum() / count
         if hinge > 0:
-            imitation = imitation + matching_hinge(torch.exp(fitted) * m, data, index, matcher,
-                                                   hinge)
+            imitation = imitation + matching_hinge(
+                torch.exp(fitted) * m, data, index, matcher, hinge
+            )
     return imitation, ((value - returns) ** 2).mean()
 
 
@@ -223,14 +247,27 @@ def agreement(actions: np.ndarray, data: ExpertData) -> dict[str, float]:
         hit[k] = optimal[actions[k]]
         feasible = data.observations["action_mask"][k, 1:].astype(bool)
         chance[k] = optimal[1:][feasible].mean() if feasible.any() else optimal[0]
-    return {"agreement": float(hit.mean()), "exact": float((actions == data.actions).mean()),
-            "random": float(chance.mean())}
+    return {
+        "agreement": float(hit.mean()),
+        "exact": float((actions == data.actions).mean()),
+        "random": float(chance.mean()),
+    }
 
 
-def warm_start(net: nn.Module, data: ExpertData, *, epochs: int = 20, lr: float = 1e-3,
-               batch_size: int = 64, holdout: float = 0.2, std_target: float = 0.25,
-               value_coef: float = 0.5, hinge: float = 0.3, seed: int = 0,
-               log: Any = None) -> dict[str, Any]:
+def warm_start(
+    net: nn.Module,
+    data: ExpertData,
+    *,
+    epochs: int = 20,
+    lr: float = 1e-3,
+    batch_size: int = 64,
+    holdout: float = 0.2,
+    std_target: float = 0.25,
+    value_coef: float = 0.5,
+    hinge: float = 0.3,
+    seed: int = 0,
+    log: Any = None,
+) -> dict[str, Any]:
     """Fit ``net`` (in place) on the expert's states; returns the report (JSON-ready).
 
     Args:
@@ -260,9 +297,10 @@ def warm_start(net: nn.Module, data: ExpertData, *, epochs: int = 20, lr: float 
         order = rng.permutation(fit_index)
         total, count = 0.0, 0
         for s in range(0, order.size, batch_size):
-            index = order[s:s + batch_size]
-            imitation, value = _losses(net, data.inputs(index), data, index, std_target,
-                                       hinge, matcher)
+            index = order[s : s + batch_size]
+            imitation, value = _losses(
+                net, data.inputs(index), data, index, std_target, hinge, matcher
+            )
             loss = imitation + value_coef * value
             optimizer.zero_grad()
             loss.backward()
@@ -276,11 +314,19 @@ def warm_start(net: nn.Module, data: ExpertData, *, epochs: int = 20, lr: float 
     held_data = data.subset(held_index)
     scores = agreement(predicted_actions(net, held_data), held_data)
     net.eval()
-    return {"states": len(data), "fit_states": int(fit_index.size),
-            "heldout_states": int(held_index.size), "episodes": int(episodes.size),
-            "heldout_episodes": n_held, "epochs": epochs, "lr": lr, "hinge": hinge,
-            "std_target": std_target,
-            "imitation_loss": losses[-1] if losses else None,
-            "agreement": scores["agreement"], "agreement_exact": scores["exact"],
-            "agreement_random": scores["random"],
-            "seconds": time.perf_counter() - start_time}
+    return {
+        "states": len(data),
+        "fit_states": int(fit_index.size),
+        "heldout_states": int(held_index.size),
+        "episodes": int(episodes.size),
+        "heldout_episodes": n_held,
+        "epochs": epochs,
+        "lr": lr,
+        "hinge": hinge,
+        "std_target": std_target,
+        "imitation_loss": losses[-1] if losses else None,
+        "agreement": scores["agreement"],
+        "agreement_exact": scores["exact"],
+        "agreement_random": scores["random"],
+        "seconds": time.perf_counter() - start_time,
+    }

@@ -36,16 +36,23 @@ class _NetworkPolicy(ActorCriticPolicy):
 
     network_class: type[torch.nn.Module]
 
-    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space,
-                 lr_schedule: Any, arch: dict[str, Any] | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Any,
+        arch: dict[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> None:
         self.arch = dict(arch or {})
         kwargs["ortho_init"] = False
         super().__init__(observation_space, action_space, lr_schedule, **kwargs)
 
     def _build(self, lr_schedule: Any) -> None:
         self.net = self.network_class(**self.arch)
-        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1),
-                                              **self.optimizer_kwargs)
+        self.optimizer = self.optimizer_class(
+            self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+        )
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -67,17 +74,16 @@ class CapAMPolicy(_NetworkPolicy):
     def _evaluate(self, obs: Any) -> tuple[torch.Tensor, torch.Tensor]:
         return self.net(from_observation(obs))
 
-    def forward(self, obs: Any, deterministic: bool = False
-                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward(
+        self, obs: Any, deterministic: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         logp, value = self._evaluate(obs)
-        if deterministic:
-            actions = logp.argmax(-1)
-        else:
-            actions = torch.multinomial(logp.exp(), 1).squeeze(-1)
+        actions = logp.argmax(-1) if deterministic else torch.multinomial(logp.exp(), 1).squeeze(-1)
         return actions, value.unsqueeze(-1), logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
 
-    def evaluate_actions(self, obs: Any, actions: torch.Tensor
-                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def evaluate_actions(
+        self, obs: Any, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         logp, value = self._evaluate(obs)
         actions = actions.reshape(-1).long()
         taken = logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
@@ -99,13 +105,21 @@ class BiGCAMPolicy(_NetworkPolicy):
 
     network_class = BiGCAMNet
 
-    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space,
-                 lr_schedule: Any, arch: dict[str, Any] | None = None,
-                 exploration: str = "sample", epsilon: float = 0.2, greedy: str = "mean",
-                 **kwargs: Any) -> None:
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Any,
+        arch: dict[str, Any] | None = None,
+        exploration: str = "sample",
+        epsilon: float = 0.2,
+        greedy: str = "mean",
+        **kwargs: Any,
+    ) -> None:
         if exploration not in EXPLORATION:
-            raise ValueError(f"exploration: {exploration!r} must be one of "
-                             f"{', '.join(EXPLORATION)}")
+            raise ValueError(
+                f"exploration: {exploration!r} must be one of {', '.join(EXPLORATION)}"
+            )
         if not (isinstance(epsilon, (int, float)) and 0.0 <= epsilon <= 1.0):
             raise ValueError(f"epsilon: {epsilon!r} must be a probability in [0, 1]")
         bigcam_net.greedy_log_weights(torch.zeros(1), torch.ones(1), greedy)  # validates
@@ -123,8 +137,9 @@ class BiGCAMPolicy(_NetworkPolicy):
         mu, sigma, value = self.net(x)
         return mu, sigma, bigcam_net.edge_mask(x), value
 
-    def forward(self, obs: Any, deterministic: bool = False
-                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward(
+        self, obs: Any, deterministic: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         mu, sigma, edges, value = self._evaluate(obs)
         greedy = bigcam_net.greedy_log_weights(mu, sigma, self.greedy)
         if deterministic:
@@ -137,12 +152,16 @@ class BiGCAMPolicy(_NetworkPolicy):
         logp = bigcam_net.log_prob(z, mu, sigma, edges)
         return z.flatten(1), value.unsqueeze(-1), logp
 
-    def evaluate_actions(self, obs: Any, actions: torch.Tensor
-                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def evaluate_actions(
+        self, obs: Any, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         mu, sigma, edges, value = self._evaluate(obs)
         z = actions.reshape(mu.shape)
-        return (value.unsqueeze(-1), bigcam_net.log_prob(z, mu, sigma, edges),
-                bigcam_net.entropy(sigma, edges))
+        return (
+            value.unsqueeze(-1),
+            bigcam_net.log_prob(z, mu, sigma, edges),
+            bigcam_net.entropy(sigma, edges),
+        )
 
     def _predict(self, observation: Any, deterministic: bool = False) -> torch.Tensor:
         return self.forward(observation, deterministic)[0]

@@ -45,8 +45,11 @@ class MicroBatchPPO(PPO):
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
         clip_range = self.clip_range(self._current_progress_remaining)
-        clip_range_vf = (self.clip_range_vf(self._current_progress_remaining)
-                         if self.clip_range_vf is not None else None)
+        clip_range_vf = (
+            self.clip_range_vf(self._current_progress_remaining)
+            if self.clip_range_vf is not None
+            else None
+        )
         entropy_losses, pg_losses, value_losses, clip_fractions = [], [], [], []
         approx_kl_divs: list[float] = []
         loss_value = 0.0
@@ -67,20 +70,21 @@ class MicroBatchPPO(PPO):
                     if isinstance(self.action_space, spaces.Discrete):
                         actions = actions.long().flatten()
                     values, log_prob, entropy = self.policy.evaluate_actions(
-                        _chunk(data.observations, start, stop), actions)
+                        _chunk(data.observations, start, stop), actions
+                    )
                     values = values.flatten()
                     adv = advantages[start:stop]
                     old_log_prob = data.old_log_prob[start:stop]
                     ratio = torch.exp(log_prob - old_log_prob)
-                    surrogate = torch.min(adv * ratio,
-                                          adv * torch.clamp(ratio, 1 - clip_range, 1 + clip_range))
+                    surrogate = torch.min(
+                        adv * ratio, adv * torch.clamp(ratio, 1 - clip_range, 1 + clip_range)
+                    )
                     policy_loss = -surrogate.sum() / n
                     if clip_range_vf is None:
                         values_pred = values
                     else:
                         old = data.old_values[start:stop]
-                        values_pred = old + torch.clamp(values - old, -clip_range_vf,
-                                                        clip_range_vf)
+                        values_pred = old + torch.clamp(values - old, -clip_range_vf, clip_range_vf)
                     value_loss = ((data.returns[start:stop] - values_pred) ** 2).sum() / n
                     entropy_loss = (log_prob.sum() if entropy is None else -entropy.sum()) / n
                     loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
@@ -103,8 +107,10 @@ class MicroBatchPPO(PPO):
                 if self.target_kl is not None and approx_kl > 1.5 * self.target_kl:
                     continue_training = False
                     if self.verbose >= 1:
-                        print(f"Early stopping at step {epoch} due to reaching max kl: "
-                              f"{approx_kl:.2f}")
+                        print(
+                            f"Early stopping at step {epoch} due to reaching max kl: "
+                            f"{approx_kl:.2f}"
+                        )
                     self.policy.optimizer.zero_grad()
                     break
                 torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
@@ -114,8 +120,9 @@ class MicroBatchPPO(PPO):
             self._n_updates += 1
             if not continue_training:
                 break
-        explained_var = explained_variance(self.rollout_buffer.values.flatten(),
-                                           self.rollout_buffer.returns.flatten())
+        explained_var = explained_variance(
+            self.rollout_buffer.values.flatten(), self.rollout_buffer.returns.flatten()
+        )
         record = self.logger.record
         record("train/entropy_loss", float(np.mean(entropy_losses)) if entropy_losses else 0.0)
         record("train/policy_gradient_loss", float(np.mean(pg_losses)) if pg_losses else 0.0)

@@ -4,7 +4,7 @@ A run writes into its output folder::
 
     config.json              the run's options (the effective rollout size included)
     curve.csv                one row per PPO update: steps, episodes, mean completion, losses, speed
-    checkpoints/step-N.pt    resumable checkpoints (weights, optimizer, counters, RNG and env states)
+    checkpoints/step-N.pt    resumable checkpoints (weights, optimizer, counters, RNG, env states)
     model.pt                 the latest model alone (what plugins and ``mrta run`` load)
 
 Checkpoints are written at the first update boundary at or after each milestone (the paper's
@@ -20,6 +20,7 @@ rollout is collected; an interrupted update is redone) and says where.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -50,9 +51,23 @@ from mrta.rl.ppo import MicroBatchPPO
 
 #: The paper's checkpoint steps (SPEC section 3: Sinkhorn distances at these steps).
 MILESTONES = (50_000, 100_000, 500_000, 1_000_000, 2_000_000, 3_000_000, 5_000_000)
-CURVE_FIELDS = ("timesteps", "updates", "episodes", "completion_mean", "completion_std",
-                "episode_length_mean", "policy_loss", "value_loss", "entropy_loss", "approx_kl",
-                "clip_fraction", "explained_variance", "steps_per_s", "update_s", "wall_s")
+CURVE_FIELDS = (
+    "timesteps",
+    "updates",
+    "episodes",
+    "completion_mean",
+    "completion_std",
+    "episode_length_mean",
+    "policy_loss",
+    "value_loss",
+    "entropy_loss",
+    "approx_kl",
+    "clip_fraction",
+    "explained_variance",
+    "steps_per_s",
+    "update_s",
+    "wall_s",
+)
 #: Checkpoint file name of a step count.
 CHECKPOINT_NAME = "step-{:010d}.pt"
 
@@ -108,8 +123,18 @@ class TrainConfig:
         """ValueError naming the first bad option."""
         if self.model not in POLICIES:
             raise ValueError(f"model: {self.model!r} must be one of {', '.join(POLICIES)}")
-        for name in ("tasks", "robots", "steps", "n_envs", "n_steps", "batch_size",
-                     "micro_batch", "epochs", "expert_episodes", "expert_epochs"):
+        for name in (
+            "tasks",
+            "robots",
+            "steps",
+            "n_envs",
+            "n_steps",
+            "batch_size",
+            "micro_batch",
+            "epochs",
+            "expert_episodes",
+            "expert_epochs",
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}: {value!r} must be an integer >= 1")
@@ -117,9 +142,15 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"{name}: {value!r} must be an integer >= 0")
-        for name, low, high in (("lr", 0, math.inf), ("gamma", 0, 1), ("gae_lambda", 0, 1),
-                                ("clip_range", 0, math.inf), ("vf_coef", 0, math.inf),
-                                ("max_grad_norm", 0, math.inf), ("expert_lr", 0, math.inf)):
+        for name, low, high in (
+            ("lr", 0, math.inf),
+            ("gamma", 0, 1),
+            ("gae_lambda", 0, 1),
+            ("clip_range", 0, math.inf),
+            ("vf_coef", 0, math.inf),
+            ("max_grad_norm", 0, math.inf),
+            ("expert_lr", 0, math.inf),
+        ):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not (low < value <= high):
                 raise ValueError(f"{name}: {value!r} must be a number in ({low}, {high}]")
@@ -168,37 +199,62 @@ class TrainResult:
 # ---- vectorised envs -------------------------------------------------------------------------
 def make_vec_env(config: TrainConfig) -> VecEnv:
     """The ``n_envs`` training envs (DummyVecEnv in-process, or SubprocVecEnv)."""
-    factory = partial(TrainingEnv, config.tasks, config.robots, action=ACTION_KIND[config.model],
-                      generator=dict(config.generator))
+    factory = partial(
+        TrainingEnv,
+        config.tasks,
+        config.robots,
+        action=ACTION_KIND[config.model],
+        generator=dict(config.generator),
+    )
     fns: list[Callable[[], TrainingEnv]] = [factory] * config.n_envs
     return SubprocVecEnv(fns) if config.vec == "subproc" else DummyVecEnv(fns)
 
 
-def _stack_observations(env: VecEnv, observations: list[dict[str, np.ndarray]]
-                        ) -> dict[str, np.ndarray]:
+def _stack_observations(
+    env: VecEnv, observations: list[dict[str, np.ndarray]]
+) -> dict[str, np.ndarray]:
     space = env.observation_space
-    return {k: np.stack([o[k] for o in observations]).astype(space[k].dtype)
-            .reshape((len(observations), *space[k].shape)) for k in space.spaces}
+    return {
+        k: np.stack([o[k] for o in observations])
+        .astype(space[k].dtype)
+        .reshape((len(observations), *space[k].shape))
+        for k in space.spaces
+    }
 
 
 def build_model(config: TrainConfig, env: VecEnv) -> MicroBatchPPO:
     """The PPO model of ``config`` on ``env`` (seeded with ``config.seed``)."""
     policy_kwargs: dict[str, Any] = {"arch": dict(config.arch)}
     if config.model == "bigcam":
-        policy_kwargs.update(exploration=config.exploration, epsilon=config.epsilon,
-                             greedy=config.greedy)
+        policy_kwargs.update(
+            exploration=config.exploration, epsilon=config.epsilon, greedy=config.greedy
+        )
     return MicroBatchPPO(
-        POLICIES[config.model], env, n_steps=config.rollout_per_env,
-        batch_size=config.effective_batch, n_epochs=config.epochs, learning_rate=config.lr,
-        gamma=config.gamma, gae_lambda=config.gae_lambda, clip_range=config.clip_range,
-        ent_coef=config.ent_coef, vf_coef=config.vf_coef, max_grad_norm=config.max_grad_norm,
-        target_kl=config.target_kl, seed=config.seed, device="cpu", verbose=0,
-        policy_kwargs=policy_kwargs, micro_batch_size=config.micro_batch)
+        POLICIES[config.model],
+        env,
+        n_steps=config.rollout_per_env,
+        batch_size=config.effective_batch,
+        n_epochs=config.epochs,
+        learning_rate=config.lr,
+        gamma=config.gamma,
+        gae_lambda=config.gae_lambda,
+        clip_range=config.clip_range,
+        ent_coef=config.ent_coef,
+        vf_coef=config.vf_coef,
+        max_grad_norm=config.max_grad_norm,
+        target_kl=config.target_kl,
+        seed=config.seed,
+        device="cpu",
+        verbose=0,
+        policy_kwargs=policy_kwargs,
+        micro_batch_size=config.micro_batch,
+    )
 
 
 # ---- optimizer and RNG state as tensors + JSON -----------------------------------------------
-def _optimizer_state(optimizer: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor],
-                                                                  dict[str, Any]]:
+def _optimizer_state(
+    optimizer: torch.optim.Optimizer,
+) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     sd = optimizer.state_dict()
     tensors, scalars = {}, {}
     for index, values in sd["state"].items():
@@ -211,12 +267,13 @@ def _optimizer_state(optimizer: torch.optim.Optimizer) -> tuple[dict[str, torch.
     return tensors, {"param_groups": groups, "scalars": scalars}
 
 
-def _load_optimizer(optimizer: torch.optim.Optimizer, tensors: dict[str, torch.Tensor],
-                    saved: dict[str, Any]) -> None:
+def _load_optimizer(
+    optimizer: torch.optim.Optimizer, tensors: dict[str, torch.Tensor], saved: dict[str, Any]
+) -> None:
     state: dict[int, dict[str, Any]] = {}
     for name, tensor in tensors.items():
         if name.startswith("optimizer.state."):
-            index, key = name[len("optimizer.state."):].split(".", 1)
+            index, key = name[len("optimizer.state.") :].split(".", 1)
             state.setdefault(int(index), {})[key] = tensor
     for name, value in saved["scalars"].items():
         index, key = name.split(".", 1)
@@ -232,20 +289,35 @@ def _load_optimizer(optimizer: torch.optim.Optimizer, tensors: dict[str, torch.T
 
 
 def _rng_state() -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
-    kind, keys, pos, has_gauss, cached = np.random.get_state()
+    kind, keys, pos, has_gauss, cached = np.random.get_state()  # noqa: NPY002 - saving the global RNG a library may use
     py = random.getstate()
-    tensors = {"rng.torch": torch.get_rng_state(),
-               "rng.numpy_keys": torch.from_numpy(np.asarray(keys, dtype=np.int64))}
-    return tensors, {"numpy": {"kind": kind, "pos": int(pos), "has_gauss": int(has_gauss),
-                               "cached_gaussian": float(cached)},
-                     "python": [py[0], list(py[1]), py[2]]}
+    tensors = {
+        "rng.torch": torch.get_rng_state(),
+        "rng.numpy_keys": torch.from_numpy(np.asarray(keys, dtype=np.int64)),
+    }
+    return tensors, {
+        "numpy": {
+            "kind": kind,
+            "pos": int(pos),
+            "has_gauss": int(has_gauss),
+            "cached_gaussian": float(cached),
+        },
+        "python": [py[0], list(py[1]), py[2]],
+    }
 
 
 def _set_rng_state(tensors: dict[str, torch.Tensor], saved: dict[str, Any]) -> None:
     torch.set_rng_state(tensors["rng.torch"])
     n = saved["numpy"]
-    np.random.set_state((n["kind"], tensors["rng.numpy_keys"].numpy().astype(np.uint32),
-                         n["pos"], n["has_gauss"], n["cached_gaussian"]))
+    np.random.set_state(  # noqa: NPY002 - restoring the global RNG
+        (
+            n["kind"],
+            tensors["rng.numpy_keys"].numpy().astype(np.uint32),
+            n["pos"],
+            n["has_gauss"],
+            n["cached_gaussian"],
+        )
+    )
     py = saved["python"]
     random.setstate((py[0], tuple(py[1]), py[2]))
 
@@ -253,21 +325,33 @@ def _set_rng_state(tensors: dict[str, torch.Tensor], saved: dict[str, Any]) -> N
 def versions() -> dict[str, str]:
     import stable_baselines3
 
-    return {"mrta": mrta.__version__, "torch": torch.__version__,
-            "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__,
-            "python": platform.python_version()}
+    return {
+        "mrta": mrta.__version__,
+        "torch": torch.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+    }
 
 
 # ---- the callback: progress, curve, checkpoints, snapshots ------------------------------------
 class TrainingMonitor(BaseCallback):
     """Progress bar, training curve, checkpoints and the resume snapshot of a run."""
 
-    def __init__(self, config: TrainConfig, out: Path, *, progress: bool = True,
-                 rows: list[dict[str, Any]] | None = None, episodes: int = 0,
-                 recent: list[float] | None = None, lengths: list[int] | None = None,
-                 wall_offset: float = 0.0,
-                 warm_start_report: dict[str, Any] | None = None,
-                 log: Callable[[str], None] = print) -> None:
+    def __init__(
+        self,
+        config: TrainConfig,
+        out: Path,
+        *,
+        progress: bool = True,
+        rows: list[dict[str, Any]] | None = None,
+        episodes: int = 0,
+        recent: list[float] | None = None,
+        lengths: list[int] | None = None,
+        wall_offset: float = 0.0,
+        warm_start_report: dict[str, Any] | None = None,
+        log: Callable[[str], None] = print,
+    ) -> None:
         super().__init__()
         self.config, self.out = config, out
         self.progress = progress
@@ -298,17 +382,28 @@ class TrainingMonitor(BaseCallback):
         if self.progress:
             from tqdm import tqdm
 
-            self._bar = tqdm(total=self.config.steps, initial=self.model.num_timesteps,
-                             unit="step", desc=f"train {self.config.model}", dynamic_ncols=True,
-                             file=sys.stderr, mininterval=0.5)
+            self._bar = tqdm(
+                total=self.config.steps,
+                initial=self.model.num_timesteps,
+                unit="step",
+                desc=f"train {self.config.model}",
+                dynamic_ncols=True,
+                file=sys.stderr,
+                mininterval=0.5,
+            )
         self._start = time.perf_counter()
         if self._bar is not None:
-            per_epoch = math.ceil(self.config.rollout_per_env * self.training_env.num_envs /
-                                  self.config.effective_batch)
+            per_epoch = math.ceil(
+                self.config.rollout_per_env
+                * self.training_env.num_envs
+                / self.config.effective_batch
+            )
 
             def hook(epoch: int, minibatches: int) -> None:
-                self._set_postfix(f"updating: epoch {epoch + 1}/{self.config.epochs}, "
-                                  f"minibatch {minibatches - epoch * per_epoch}/{per_epoch}")
+                self._set_postfix(
+                    f"updating: epoch {epoch + 1}/{self.config.epochs}, "
+                    f"minibatch {minibatches - epoch * per_epoch}/{per_epoch}"
+                )
                 self._bar.refresh()
 
             self.model.update_hook = hook
@@ -352,8 +447,9 @@ class TrainingMonitor(BaseCallback):
         if self._bar is None:
             return
         mean = f"{np.mean(self.recent):.3f}" if self.recent else "-"
-        self._bar.set_postfix_str(f"completion {mean} (last {len(self.recent)} ep), {phase}",
-                                  refresh=False)
+        self._bar.set_postfix_str(
+            f"completion {mean} (last {len(self.recent)} ep), {phase}", refresh=False
+        )
 
     def _boundary(self) -> None:
         """After an update: one curve row, and the checkpoints that are due."""
@@ -361,19 +457,25 @@ class TrainingMonitor(BaseCallback):
         values = self.model.logger.name_to_value
         comps = self._rollout_completions
         wall = self.wall_offset + time.perf_counter() - self._start
-        row = {"timesteps": now, "updates": len(self.rows) + 1, "episodes": self.episodes,
-               "completion_mean": float(np.mean(comps)) if comps else "",
-               "completion_std": float(np.std(comps)) if comps else "",
-               "episode_length_mean": float(np.mean(self._rollout_lengths))
-               if self._rollout_lengths else "",
-               "policy_loss": values.get("train/policy_gradient_loss", ""),
-               "value_loss": values.get("train/value_loss", ""),
-               "entropy_loss": values.get("train/entropy_loss", ""),
-               "approx_kl": values.get("train/approx_kl", ""),
-               "clip_fraction": values.get("train/clip_fraction", ""),
-               "explained_variance": values.get("train/explained_variance", ""),
-               "steps_per_s": (now - self._last_boundary) / max(self._rollout_s, 1e-9),
-               "update_s": time.perf_counter() - self._update_t0, "wall_s": wall}
+        row = {
+            "timesteps": now,
+            "updates": len(self.rows) + 1,
+            "episodes": self.episodes,
+            "completion_mean": float(np.mean(comps)) if comps else "",
+            "completion_std": float(np.std(comps)) if comps else "",
+            "episode_length_mean": float(np.mean(self._rollout_lengths))
+            if self._rollout_lengths
+            else "",
+            "policy_loss": values.get("train/policy_gradient_loss", ""),
+            "value_loss": values.get("train/value_loss", ""),
+            "entropy_loss": values.get("train/entropy_loss", ""),
+            "approx_kl": values.get("train/approx_kl", ""),
+            "clip_fraction": values.get("train/clip_fraction", ""),
+            "explained_variance": values.get("train/explained_variance", ""),
+            "steps_per_s": (now - self._last_boundary) / max(self._rollout_s, 1e-9),
+            "update_s": time.perf_counter() - self._update_t0,
+            "wall_s": wall,
+        }
         self.rows.append(row)
         write_curve(self.out / "curve.csv", self.rows)
         self._rollout_completions, self._rollout_lengths = [], []
@@ -391,38 +493,53 @@ class TrainingMonitor(BaseCallback):
         opt_tensors, opt_meta = _optimizer_state(model.policy.optimizer)
         rng_tensors, rng_meta = _rng_state()
         envs = model.get_env().env_method("resume_state")
-        resume = {"num_timesteps": int(model.num_timesteps), "n_updates": int(model._n_updates),
-                  "episode_num": int(model._episode_num),
-                  "episode_starts": [bool(b) for b in model._last_episode_starts],
-                  "envs": envs, "optimizer": opt_meta, "rng": rng_meta,
-                  "monitor": {"episodes": self.episodes, "recent": list(self.recent),
-                              "lengths": [int(n) for n in self._lengths],
-                              "wall_s": self.wall_offset + time.perf_counter() - self._start}}
-        training = training_metadata(self.config, int(model.num_timesteps),
-                                     self.warm_start_report)
+        resume = {
+            "num_timesteps": int(model.num_timesteps),
+            "n_updates": int(model._n_updates),
+            "episode_num": int(model._episode_num),
+            "episode_starts": [bool(b) for b in model._last_episode_starts],
+            "envs": envs,
+            "optimizer": opt_meta,
+            "rng": rng_meta,
+            "monitor": {
+                "episodes": self.episodes,
+                "recent": list(self.recent),
+                "lengths": [int(n) for n in self._lengths],
+                "wall_s": self.wall_offset + time.perf_counter() - self._start,
+            },
+        }
+        training = training_metadata(self.config, int(model.num_timesteps), self.warm_start_report)
         weights = {k: v.detach().clone() for k, v in model.policy.net.state_dict().items()}
         tensors = {k: v.detach().clone() for k, v in {**opt_tensors, **rng_tensors}.items()}
-        return Checkpoint(self.config.model, dict(model.policy.net.arch), weights, training,
-                          resume, tensors)
+        return Checkpoint(
+            self.config.model, dict(model.policy.net.arch), weights, training, resume, tensors
+        )
 
     def save(self, checkpoint: Checkpoint) -> Path:
         """Write a resumable checkpoint and refresh ``model.pt``."""
         steps = checkpoint.resume["num_timesteps"]
-        path = save_checkpoint(self.out / "checkpoints" / CHECKPOINT_NAME.format(steps),
-                               checkpoint)
-        save_checkpoint(self.out / "model.pt",
-                        Checkpoint(checkpoint.model, checkpoint.arch, checkpoint.weights,
-                                   checkpoint.training))
+        path = save_checkpoint(self.out / "checkpoints" / CHECKPOINT_NAME.format(steps), checkpoint)
+        save_checkpoint(
+            self.out / "model.pt",
+            Checkpoint(checkpoint.model, checkpoint.arch, checkpoint.weights, checkpoint.training),
+        )
         return path
 
 
-def training_metadata(config: TrainConfig, steps: int,
-                      warm_start_report: dict[str, Any] | None) -> dict[str, Any]:
+def training_metadata(
+    config: TrainConfig, steps: int, warm_start_report: dict[str, Any] | None
+) -> dict[str, Any]:
     """The ``training`` section of a checkpoint."""
-    return {"steps": steps, "seed": config.seed, "tasks": config.tasks, "robots": config.robots,
-            "config": config.to_dict(), "warm_start": warm_start_report,
-            "created": datetime.now(UTC).isoformat(timespec="seconds"),
-            "versions": versions()}
+    return {
+        "steps": steps,
+        "seed": config.seed,
+        "tasks": config.tasks,
+        "robots": config.robots,
+        "config": config.to_dict(),
+        "warm_start": warm_start_report,
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "versions": versions(),
+    }
 
 
 def write_curve(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -450,8 +567,11 @@ def read_curve(path: Path) -> list[dict[str, Any]]:
         parsed: dict[str, Any] = {}
         for key, value in row.items():
             try:
-                parsed[key] = int(value) if key in ("timesteps", "updates", "episodes") \
+                parsed[key] = (
+                    int(value)
+                    if key in ("timesteps", "updates", "episodes")
                     else (float(value) if value != "" else "")
+                )
             except (TypeError, ValueError):
                 raise ValueError(f"{path}: {key} = {value!r} is not a number") from None
         out.append(parsed)
@@ -470,24 +590,31 @@ def _plan_rollout(config: TrainConfig, log: Callable[[str], None]) -> None:
     rollout = min(config.n_steps, config.steps)
     per_env = max(1 if config.n_envs > 1 else 2, math.ceil(rollout / config.n_envs))
     if per_env * config.n_envs != config.n_steps:
-        log(f"note: rollout of {per_env * config.n_envs} steps ({per_env} per env) instead of "
-            f"--n-steps {config.n_steps}" + (" (the run is shorter than one rollout)"
-                                             if config.steps < config.n_steps else ""))
+        log(
+            f"note: rollout of {per_env * config.n_envs} steps ({per_env} per env) instead of "
+            f"--n-steps {config.n_steps}"
+            + (" (the run is shorter than one rollout)" if config.steps < config.n_steps else "")
+        )
     batch = max(2, min(config.batch_size, per_env * config.n_envs))  # SB3 needs >= 2
     if batch != config.batch_size:
-        log(f"note: minibatch of {batch} states (the rollout is smaller than --batch-size "
-            f"{config.batch_size})")
+        log(
+            f"note: minibatch of {batch} states (the rollout is smaller than --batch-size "
+            f"{config.batch_size})"
+        )
     config.rollout_per_env, config.effective_batch = per_env, batch
 
 
-def train(config: TrainConfig, *, progress: bool = True, log: Callable[[str], None] = print
-          ) -> TrainResult:
+def train(
+    config: TrainConfig, *, progress: bool = True, log: Callable[[str], None] = print
+) -> TrainResult:
     """Train a fresh model as ``config`` says (see the module docstring for the output)."""
     config.validate()
     out = Path(config.out)
     if latest_checkpoint(out) is not None:
-        raise ValueError(f"out: {out} already holds a training run; continue it with "
-                         f"--resume {out} or choose another --out")
+        raise ValueError(
+            f"out: {out} already holds a training run; continue it with "
+            f"--resume {out} or choose another --out"
+        )
     if config.threads:
         torch.set_num_threads(config.threads)
     _plan_rollout(config, log)
@@ -497,18 +624,30 @@ def train(config: TrainConfig, *, progress: bool = True, log: Callable[[str], No
         report = None
         if config.init_from_expert:
             report = _warm_start(config, model, log)
-        write_json(out / "config.json", {"format": "mrta-train/1", "config": config.to_dict(),
-                                         "versions": versions(), "warm_start": report},
-                   indent=2)
-        monitor = TrainingMonitor(config, out, progress=progress, warm_start_report=report,
-                                  log=log)
+        write_json(
+            out / "config.json",
+            {
+                "format": "mrta-train/1",
+                "config": config.to_dict(),
+                "versions": versions(),
+                "warm_start": report,
+            },
+            indent=2,
+        )
+        monitor = TrainingMonitor(config, out, progress=progress, warm_start_report=report, log=log)
         return _learn(model, monitor, config, config.steps, reset=True, log=log)
     finally:
         _close(env)
 
 
-def resume(out: str | Path, *, steps: int | None = None, threads: int | None = None,
-           progress: bool = True, log: Callable[[str], None] = print) -> TrainResult:
+def resume(
+    out: str | Path,
+    *,
+    steps: int | None = None,
+    threads: int | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> TrainResult:
     """Continue the run in ``out`` from its latest checkpoint (to ``steps`` in all)."""
     out = Path(out)
     saved = read_json(out / "config.json") if (out / "config.json").is_file() else None
@@ -529,8 +668,9 @@ def resume(out: str | Path, *, steps: int | None = None, threads: int | None = N
         raise ValueError(f"resume: {path} holds no training state")
     done = int(state["num_timesteps"])
     if config.steps <= done:
-        raise ValueError(f"steps: {config.steps} must be larger than the {done} steps the run "
-                         f"at {path} has done")
+        raise ValueError(
+            f"steps: {config.steps} must be larger than the {done} steps the run at {path} has done"
+        )
     if config.threads:
         torch.set_num_threads(config.threads)
     env = make_vec_env(config)
@@ -542,10 +682,12 @@ def resume(out: str | Path, *, steps: int | None = None, threads: int | None = N
             raise ValueError(f"resume: {path}: weights do not fit ({exc})") from None
         _load_optimizer(model.policy.optimizer, checkpoint.tensors, state["optimizer"])
         if len(state["envs"]) != config.n_envs:
-            raise ValueError(f"resume: {path} holds {len(state['envs'])} envs, the run has "
-                             f"{config.n_envs}")
-        observations = [env.env_method("restore", s, indices=[i])[0]
-                        for i, s in enumerate(state["envs"])]
+            raise ValueError(
+                f"resume: {path} holds {len(state['envs'])} envs, the run has {config.n_envs}"
+            )
+        observations = [
+            env.env_method("restore", s, indices=[i])[0] for i, s in enumerate(state["envs"])
+        ]
         model._last_obs = _stack_observations(env, observations)
         model._last_episode_starts = np.asarray(state["episode_starts"], dtype=bool)
         model.num_timesteps = done
@@ -555,10 +697,18 @@ def resume(out: str | Path, *, steps: int | None = None, threads: int | None = N
         rows = [r for r in read_curve(out / "curve.csv") if r["timesteps"] <= done]
         mon = state["monitor"]
         report = (checkpoint.training or {}).get("warm_start")
-        monitor = TrainingMonitor(config, out, progress=progress, rows=rows,
-                                  episodes=int(mon["episodes"]), recent=mon["recent"],
-                                  lengths=mon["lengths"], wall_offset=float(mon["wall_s"]),
-                                  warm_start_report=report, log=log)
+        monitor = TrainingMonitor(
+            config,
+            out,
+            progress=progress,
+            rows=rows,
+            episodes=int(mon["episodes"]),
+            recent=mon["recent"],
+            lengths=mon["lengths"],
+            wall_offset=float(mon["wall_s"]),
+            warm_start_report=report,
+            log=log,
+        )
         write_json(out / "config.json", {**saved, "config": config.to_dict()}, indent=2)
         log(f"resuming {path} at step {done} of {config.steps}")
         return _learn(model, monitor, config, config.steps - done, reset=False, log=log)
@@ -568,18 +718,28 @@ def resume(out: str | Path, *, steps: int | None = None, threads: int | None = N
 
 def _close(env: VecEnv) -> None:
     """Close the envs; subprocess envs may already be gone after Ctrl-C."""
-    try:
+    with contextlib.suppress(EOFError, BrokenPipeError, ConnectionResetError, OSError):
         env.close()
-    except (EOFError, BrokenPipeError, ConnectionResetError, OSError):
-        pass
 
 
-def _learn(model: MicroBatchPPO, monitor: TrainingMonitor, config: TrainConfig, steps: int, *,
-           reset: bool, log: Callable[[str], None]) -> TrainResult:
+def _learn(
+    model: MicroBatchPPO,
+    monitor: TrainingMonitor,
+    config: TrainConfig,
+    steps: int,
+    *,
+    reset: bool,
+    log: Callable[[str], None],
+) -> TrainResult:
     out = Path(config.out)
     try:
-        model.learn(total_timesteps=steps, callback=monitor, log_interval=None,
-                    reset_num_timesteps=reset, progress_bar=False)
+        model.learn(
+            total_timesteps=steps,
+            callback=monitor,
+            log_interval=None,
+            reset_num_timesteps=reset,
+            progress_bar=False,
+        )
     except KeyboardInterrupt:
         if monitor._bar is not None:
             monitor._bar.close()
@@ -589,36 +749,67 @@ def _learn(model: MicroBatchPPO, monitor: TrainingMonitor, config: TrainConfig, 
             raise
         path = monitor.save(snapshot)
         done = snapshot.resume["num_timesteps"]
-        log(f"interrupted: saved {path} (the state after {done} steps, the last completed "
-            f"update) and {out / 'model.pt'}; continue with `mrta train --resume {out}`")
-        return TrainResult(out, done, out / "model.pt", out / "curve.csv",
-                           monitor.checkpoints + [path], monitor.warm_start_report,
-                           interrupted=True)
-    return TrainResult(out, int(model.num_timesteps), out / "model.pt", out / "curve.csv",
-                       monitor.checkpoints, monitor.warm_start_report)
+        log(
+            f"interrupted: saved {path} (the state after {done} steps, the last completed "
+            f"update) and {out / 'model.pt'}; continue with `mrta train --resume {out}`"
+        )
+        return TrainResult(
+            out,
+            done,
+            out / "model.pt",
+            out / "curve.csv",
+            [*monitor.checkpoints, path],
+            monitor.warm_start_report,
+            interrupted=True,
+        )
+    return TrainResult(
+        out,
+        int(model.num_timesteps),
+        out / "model.pt",
+        out / "curve.csv",
+        monitor.checkpoints,
+        monitor.warm_start_report,
+    )
 
 
-def _warm_start(config: TrainConfig, model: MicroBatchPPO, log: Callable[[str], None]
-                ) -> dict[str, Any]:
+def _warm_start(
+    config: TrainConfig, model: MicroBatchPPO, log: Callable[[str], None]
+) -> dict[str, Any]:
     from mrta.rl.expert import collect_expert_states, warm_start
 
     t0 = time.perf_counter()
-    log(f"warm start: playing {config.expert_episodes} BiG-MRTA episodes of "
-        f"{config.tasks} tasks / {config.robots} robots")
+    log(
+        f"warm start: playing {config.expert_episodes} BiG-MRTA episodes of "
+        f"{config.tasks} tasks / {config.robots} robots"
+    )
     # Scenario seeds apart from the PPO envs' (which draw from seed + env index).
-    data = collect_expert_states(config.tasks, config.robots, config.expert_episodes,
-                                 seed=1_000_003 * (config.seed + 1), generator=config.generator)
+    data = collect_expert_states(
+        config.tasks,
+        config.robots,
+        config.expert_episodes,
+        seed=1_000_003 * (config.seed + 1),
+        generator=config.generator,
+    )
     log(f"warm start: {len(data)} decision states in {time.perf_counter() - t0:.1f} s; fitting")
-    report = warm_start(model.policy.net, data, epochs=config.expert_epochs, lr=config.expert_lr,
-                        seed=config.seed, log=log)
-    log(f"warm start: agreement with the expert on {report['heldout_states']} held-out states "
+    report = warm_start(
+        model.policy.net,
+        data,
+        epochs=config.expert_epochs,
+        lr=config.expert_lr,
+        seed=config.seed,
+        log=log,
+    )
+    log(
+        f"warm start: agreement with the expert on {report['heldout_states']} held-out states "
         f"{report['agreement']:.3f} (exactly its action {report['agreement_exact']:.3f}; a "
         f"random feasible choice {report['agreement_random']:.3f}), "
-        f"{report['seconds']:.0f} s")
+        f"{report['seconds']:.0f} s"
+    )
     return report
 
 
-def model_file(net: torch.nn.Module, path: str | Path,
-               training: dict[str, Any] | None = None) -> Path:
+def model_file(
+    net: torch.nn.Module, path: str | Path, training: dict[str, Any] | None = None
+) -> Path:
     """Write a model-only checkpoint of ``net`` (for tests, exports and shipping)."""
     return save_checkpoint(path, model_checkpoint(net, training))

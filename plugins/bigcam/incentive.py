@@ -41,14 +41,23 @@ class BiGCAMIncentive(IncentiveModel):
 
     name = "bigcam"
 
-    def __init__(self, checkpoint: str | os.PathLike[str] | None = None, *,
-                 network: BiGCAMNet | None = None, bigraph: str = "full", peers: int = 5,
-                 tasks: int = 50, greedy: str | None = None, sample: bool = False,
-                 threads: int | None = None) -> None:
+    def __init__(
+        self,
+        checkpoint: str | os.PathLike[str] | None = None,
+        *,
+        network: BiGCAMNet | None = None,
+        bigraph: str = "full",
+        peers: int = 5,
+        tasks: int = 50,
+        greedy: str | None = None,
+        sample: bool = False,
+        threads: int | None = None,
+    ) -> None:
         trained_greedy = "mean"
         if network is None:
-            network, checkpoint_data = load_network(resolve_checkpoint("bigcam", checkpoint),
-                                                    "bigcam")
+            network, checkpoint_data = load_network(
+                resolve_checkpoint("bigcam", checkpoint), "bigcam"
+            )
             config = (checkpoint_data.training or {}).get("config") or {}
             trained_greedy = config.get("greedy", "mean")
         elif not isinstance(network, BiGCAMNet):
@@ -56,10 +65,14 @@ class BiGCAMIncentive(IncentiveModel):
         if bigraph not in BIGRAPHS:
             raise ValueError(f"bigraph: {bigraph!r} must be one of {', '.join(BIGRAPHS)}")
         for key, value in (("peers", peers), ("tasks", tasks)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key ==
-                                                                                "peers" else 1):
-                raise ValueError(f"{key}: {value!r} must be an integer >= "
-                                 f"{0 if key == 'peers' else 1}")
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int)
+                or value < (0 if key == "peers" else 1)
+            ):
+                raise ValueError(
+                    f"{key}: {value!r} must be an integer >= {0 if key == 'peers' else 1}"
+                )
         self.greedy = greedy or trained_greedy
         bigcam_net.greedy_log_weights(torch.zeros(1), torch.ones(1), self.greedy)  # validates
         if threads is not None:
@@ -75,8 +88,10 @@ class BiGCAMIncentive(IncentiveModel):
 
     def __repr__(self) -> str:
         extra = f", peers={self.peers}, tasks={self.n_tasks}" if self.bigraph == "nearest" else ""
-        return (f"BiGCAMIncentive(bigraph={self.bigraph!r}{extra}, greedy={self.greedy!r}, "
-                f"sample={self.sample})")
+        return (
+            f"BiGCAMIncentive(bigraph={self.bigraph!r}{extra}, greedy={self.greedy!r}, "
+            f"sample={self.sample})"
+        )
 
     def reset(self, scenario: Any, rng: np.random.Generator) -> None:
         self.rng = rng
@@ -92,10 +107,10 @@ class BiGCAMIncentive(IncentiveModel):
         peers = np.flatnonzero(~state.robot_retired)
         peers = peers[peers != robot]
         d = np.linalg.norm(state.robot_xy[peers] - here, axis=1)
-        robots = np.sort(np.append(peers[np.argsort(d, kind="stable")[:self.peers]], robot))
+        robots = np.sort(np.append(peers[np.argsort(d, kind="stable")[: self.peers]], robot))
         tasks = np.flatnonzero(state.feasible[robots].any(0))
         d = np.linalg.norm(state.task_xy[tasks] - here, axis=1)
-        return robots, np.sort(tasks[np.argsort(d, kind="stable")[:self.n_tasks]])
+        return robots, np.sort(tasks[np.argsort(d, kind="stable")[: self.n_tasks]])
 
     def distribution(self, state: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(N_R, N_T) mu and sigma of log W, and the edge mask (False outside the bigraph)."""
@@ -114,13 +129,19 @@ class BiGCAMIncentive(IncentiveModel):
             x = select(x, tasks=live)
         task_index = tasks[live.numpy()]
         with torch.inference_mode():
-            encoding = (self._tasks.get(x, live, self.net.encode_tasks) if full
-                        else self.net.encode_tasks(x))
+            encoding = (
+                self._tasks.get(x, live, self.net.encode_tasks)
+                if full
+                else self.net.encode_tasks(x)
+            )
             m, s, _ = self.net.forward_encoded(x, encoding)
             e = bigcam_net.edge_mask(x)
         block = np.ix_(robots, task_index)
-        mu[block], sigma[block], edges[block] = m[0].double().numpy(), s[0].double().numpy(), \
-            e[0].numpy()
+        mu[block], sigma[block], edges[block] = (
+            m[0].double().numpy(),
+            s[0].double().numpy(),
+            e[0].numpy(),
+        )
         return mu, sigma, edges
 
     def weights(self, state: Any) -> np.ndarray:

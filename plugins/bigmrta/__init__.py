@@ -72,8 +72,13 @@ class ExpertIncentive(IncentiveModel):
             self._fill(state, slice(None))
             return self._view
         version = getattr(state, "version", None)
-        if (version is not None and self._state is not None and self._state() is state
-                and self._alpha == self.alpha and version >= self._version):
+        if (
+            version is not None
+            and self._state is not None
+            and self._state() is state
+            and self._alpha == self.alpha
+            and version >= self._version
+        ):
             if version != self._version:
                 rows, cols = state.changed_since(self._version)
                 for r in rows.tolist():

@@ -28,9 +28,14 @@ class CapAMPolicy(Policy):
 
     name = "capam"
 
-    def __init__(self, checkpoint: str | os.PathLike[str] | None = None, *,
-                 network: CapAMNet | None = None, sample: bool = False,
-                 threads: int | None = None) -> None:
+    def __init__(
+        self,
+        checkpoint: str | os.PathLike[str] | None = None,
+        *,
+        network: CapAMNet | None = None,
+        sample: bool = False,
+        threads: int | None = None,
+    ) -> None:
         if network is None:
             network, _ = load_network(resolve_checkpoint("capam", checkpoint), "capam")
         elif not isinstance(network, CapAMNet):

@@ -99,6 +99,7 @@ class DynamicMatcher(Matcher):
         """Before an episode: load the compiled solver now, not during the first decision."""
         if self._solver is None:
             from mrta_plugins.matchers.incremental import load
+
             load()
             self._make_solver()
 
@@ -106,6 +107,7 @@ class DynamicMatcher(Matcher):
         """The solver, made at first need (numba is imported only then)."""
         if self._solver is None:
             from mrta_plugins.matchers.incremental import IncrementalSolver
+
             self._solver = IncrementalSolver(self.max_changed_fraction)
         return self._solver
 
@@ -137,10 +139,13 @@ class HungarianMatcher(Matcher):
 
     name = "hungarian"
 
-    def __init__(self, dynamic_min_pairs: int = DYNAMIC_MIN_PAIRS,
-                 dynamic_min_side: int = DYNAMIC_MIN_SIDE) -> None:
-        for field, value in (("dynamic_min_pairs", dynamic_min_pairs),
-                             ("dynamic_min_side", dynamic_min_side)):
+    def __init__(
+        self, dynamic_min_pairs: int = DYNAMIC_MIN_PAIRS, dynamic_min_side: int = DYNAMIC_MIN_SIDE
+    ) -> None:
+        for field, value in (
+            ("dynamic_min_pairs", dynamic_min_pairs),
+            ("dynamic_min_side", dynamic_min_side),
+        ):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
                 raise ValueError(f"{field}: {value!r} must be an integer >= 0")
         self.dynamic_min_pairs = int(dynamic_min_pairs)
@@ -149,8 +154,10 @@ class HungarianMatcher(Matcher):
         self._dynamic = DynamicMatcher()
 
     def __repr__(self) -> str:
-        return (f"HungarianMatcher(dynamic_min_pairs={self.dynamic_min_pairs}, "
-                f"dynamic_min_side={self.dynamic_min_side})")
+        return (
+            f"HungarianMatcher(dynamic_min_pairs={self.dynamic_min_pairs}, "
+            f"dynamic_min_side={self.dynamic_min_side})"
+        )
 
     def reset(self) -> None:
         """Forget the warm state of the dynamic solver."""
@@ -159,18 +166,18 @@ class HungarianMatcher(Matcher):
     def prepare(self, n_robots: int, n_tasks: int) -> None:
         """Before an episode: if its bigraph is large enough for the warm start, load the
         compiled solver now (about 1 s, once per process) rather than in a decision."""
-        if (n_robots * n_tasks >= self.dynamic_min_pairs
-                and min(n_robots, n_tasks) >= self.dynamic_min_side):
+        if (
+            n_robots * n_tasks >= self.dynamic_min_pairs
+            and min(n_robots, n_tasks) >= self.dynamic_min_side
+        ):
             self._dynamic.prepare(n_robots, n_tasks)
 
     def match(self, weights: np.ndarray) -> np.ndarray:
         weights = np.asarray(weights, dtype=np.float64)
-        if (weights.size >= self.dynamic_min_pairs
-                and min(weights.shape) >= self.dynamic_min_side):
+        if weights.size >= self.dynamic_min_pairs and min(weights.shape) >= self.dynamic_min_side:
             assignment = self._dynamic.match_warm(weights)
             if assignment is None:  # changed too much since the last call: scipy's turn
-                assignment = _ascending_among_identical_rows(weights,
-                                                             self._scipy.match(weights))
+                assignment = _ascending_among_identical_rows(weights, self._scipy.match(weights))
             return assignment
         return self._scipy.match(weights)
 
@@ -179,8 +186,10 @@ def _checked(matcher: str, weights: np.ndarray) -> np.ndarray:
     """``weights`` as a float64 (N_R, N_T) array; ValueError if not 2-D or not finite."""
     weights = np.asarray(weights, dtype=np.float64)
     if weights.ndim != 2:
-        raise ValueError(f"matcher {matcher!r}: weights must be a 2-D (N_R, N_T) array, got "
-                         f"shape {weights.shape}")
+        raise ValueError(
+            f"matcher {matcher!r}: weights must be a 2-D (N_R, N_T) array, got "
+            f"shape {weights.shape}"
+        )
     if not np.isfinite(weights).all():  # NaN or +-inf: no exact matching is defined
         raise ValueError(f"matcher {matcher!r}: weights contain NaN or infinite values")
     return weights
@@ -202,7 +211,7 @@ def _ascending_among_identical_rows(weights: np.ndarray, assignment: np.ndarray)
     starts = np.concatenate(([0], breaks))
     ends = np.concatenate((breaks, [key.size]))
     multi = ends - starts >= 2
-    for start, end in zip(starts[multi].tolist(), ends[multi].tolist()):
+    for start, end in zip(starts[multi].tolist(), ends[multi].tolist(), strict=False):
         rest = order[start:end]
         while rest.size >= 2:
             same = (weights[rest] == weights[rest[0]]).all(axis=1)
@@ -210,7 +219,7 @@ def _ascending_among_identical_rows(weights: np.ndarray, assignment: np.ndarray)
             cols = assignment[group]
             matched = np.sort(cols[cols >= 0])
             cols = np.full(group.size, -1, dtype=np.int64)
-            cols[:matched.size] = matched
+            cols[: matched.size] = matched
             assignment[group] = cols
     return assignment
 
@@ -227,7 +236,7 @@ class NetworkxMatcher(Matcher):
         weights = np.asarray(weights, dtype=np.float64)
         n_r = weights.shape[0]
         graph = nx.Graph()
-        for r, i in zip(*np.nonzero(weights > 0)):
+        for r, i in zip(*np.nonzero(weights > 0), strict=False):
             graph.add_edge(int(r), n_r + int(i), weight=float(weights[r, i]))
         assignment = np.full(n_r, -1, dtype=np.int64)
         for u, v in nx.max_weight_matching(graph, maxcardinality=False):

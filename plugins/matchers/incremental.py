@@ -98,12 +98,10 @@ def _augment(w, u, v, row4col, col4row, start, dist, path, scanned_rows, scanned
 
 
 @njit(cache=True, nogil=True)
-def _solve(w, u, v, row4col, col4row, free_rows, n_free, dist, path, scanned_rows,
-           scanned_cols):
+def _solve(w, u, v, row4col, col4row, free_rows, n_free, dist, path, scanned_rows, scanned_cols):
     """Augment every row of ``free_rows[:n_free]`` (their duals already feasible)."""
     for k in range(n_free):
-        _augment(w, u, v, row4col, col4row, free_rows[k], dist, path, scanned_rows,
-                 scanned_cols)
+        _augment(w, u, v, row4col, col4row, free_rows[k], dist, path, scanned_rows, scanned_cols)
 
 
 @njit(cache=True, nogil=True)
@@ -192,8 +190,19 @@ class IncrementalSolver:
         self._col4row[:] = -1
         self._free[:] = np.arange(n)
         _seed_duals(self._w, self._u, self._v)
-        _solve(self._w, self._u, self._v, self._row4col, self._col4row, self._free, n,
-               self._dist, self._path, self._scanned_rows, self._scanned_cols)
+        _solve(
+            self._w,
+            self._u,
+            self._v,
+            self._row4col,
+            self._col4row,
+            self._free,
+            n,
+            self._dist,
+            self._path,
+            self._scanned_rows,
+            self._scanned_cols,
+        )
         self._solved = True
         self.cold_calls += 1
 
@@ -229,10 +238,22 @@ class IncrementalSolver:
             w[rows] = weights[rows]
         if cols.size:
             w[:, cols] = weights[:, cols]
-        n_free = _free_and_repair(w, self._u, self._v, self._row4col, self._col4row, rows,
-                                  cols, self._free)
-        _solve(w, self._u, self._v, self._row4col, self._col4row, self._free, n_free,
-               self._dist, self._path, self._scanned_rows, self._scanned_cols)
+        n_free = _free_and_repair(
+            w, self._u, self._v, self._row4col, self._col4row, rows, cols, self._free
+        )
+        _solve(
+            w,
+            self._u,
+            self._v,
+            self._row4col,
+            self._col4row,
+            self._free,
+            n_free,
+            self._dist,
+            self._path,
+            self._scanned_rows,
+            self._scanned_cols,
+        )
         self.warm_calls += 1
 
 
