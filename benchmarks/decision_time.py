@@ -6,7 +6,7 @@ constructs with its defaults; the others are skipped with the reason) and each s
 
 * the median and mean time of one decision (one call of the allocator's ``decide``, ms),
 * the total decision time of an episode (the sum of those calls, s): the figure compared with
-  the paper's "total" (SPEC section 3, Table I), which counts the method's computing time,
+  the paper's "total" (docs/evaluation.md, Table I), which counts the method's computing time,
 * the whole episode's wall time (simulator included, s), for reference,
 * the paper's figures beside them and the ratios ours / paper (total, and mean per decision).
 
@@ -53,7 +53,7 @@ from mrta.files import atomic_write
 from mrta.interfaces import DEPOT, Policy
 from mrta.simulate import run_episode
 
-#: The paper's computing times (SPEC section 3): (N_T, N_R) -> allocator -> (total per
+#: The paper's computing times (docs/evaluation.md): (N_T, N_R) -> allocator -> (total per
 #: episode s, per decision s), on a Xeon CPU; one table for the whole project.
 PAPER = PAPER_TABLE_I
 PAPER_SIZES = tuple(PAPER)
@@ -530,7 +530,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         nargs="+",
         default=None,
         metavar="N_T/N_R",
-        help="sizes (N_T/N_R) or groups: paper (the 8 of SPEC 3), extra "
+        help="sizes (N_T/N_R) or groups: paper (the paper's 8), extra "
         "(1000/240, 2000/480), all (default: paper; the extra sizes take "
         "minutes per episode)",
     )

@@ -7,13 +7,18 @@ The public API is flat and small::
 Importing mrta also registers the Gymnasium environment ``mrta/CollectiveTransport-v0``.
 """
 
+import importlib.metadata
+
 from mrta.allocator import Allocator, PluginError
 from mrta.interfaces import DEPOT, IncentiveModel, Matcher, Policy, Problem
 from mrta.problems.collective_transport import CollectiveTransport, State
 from mrta.scenario import Scenario, generate_scenario
 from mrta.simulate import Episode, load_trace, run_episode
 
-__version__ = "0.1.0"
+try:  # the version lives in one place: pyproject.toml, read from the installed metadata
+    __version__: str = importlib.metadata.version("mrta")
+except importlib.metadata.PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
 
 __all__ = [
     "DEPOT",

@@ -12,9 +12,12 @@ from typing import Any
 import numpy as np
 
 from mrta import plugins
-from mrta.interfaces import DEPOT, IncentiveModel, Matcher, Policy
-from mrta.scenario import Scenario
+from mrta.bigraph import edge_lines
+from mrta.interfaces import DEPOT, DecisionState, IncentiveModel, Matcher, Policy, Problem
+from mrta.plugins import PluginError
 from mrta.simulate import Episode, run_episode
+
+__all__ = ["Allocator", "PluginError"]
 
 #: The feasible block (robots and tasks with a feasible edge) is gathered and matched on its
 #: own when the bigraph has at least _BLOCK_MIN_PAIRS robot-task pairs and the block holds less
@@ -28,11 +31,21 @@ _BLOCK_FRACTION = 4
 _INF_BITS = int(np.array(np.inf).view(np.uint64))
 
 
-class PluginError(ValueError):
-    """A plugin returned something the rules do not allow (names the plugin and decision)."""
+def _provenance(kind: str, part: Any, entry: plugins.Entry | None) -> dict[str, str]:
+    """What a trace records of a component: its registry entry, or its class's module."""
+    if entry is not None:
+        return entry.provenance()
+    cls = type(part)
+    return {
+        "kind": kind,
+        "name": getattr(part, "name", "") or cls.__name__,
+        "plugin": "",
+        "package": cls.__module__.split(".")[0],
+        "version": "",
+    }
 
 
-class Allocator(Policy):
+class Allocator(Policy[DecisionState]):
     """A Policy: bigraph weights from an incentive, matched; or a direct policy.
 
     Forms:
@@ -45,98 +58,141 @@ class Allocator(Policy):
         incentive: an IncentiveModel, or the name of a registered one.
         matcher: a Matcher, or the name of a registered one (default "hungarian").
         policy: a Policy, or the name of a registered one.
+        problem: the rules played by ``run`` and used to check actions: a Problem or the name
+            of a registered one (default "collective-transport").
         seed: the seed of every episode ``run`` plays (default 0).
-        check: validate plugin outputs at each decision (shape, finite, >= 0, feasible).
-        **options: passed to the named plugin's factory (e.g. ``checkpoint=...``).
+        check: validate plugin outputs at each decision (weights: shape, real, finite, >= 0;
+            matchings: length, range, no task twice, only positive edges; actions: the
+            problem's ``check_action``). Errors are PluginError naming the plugin, its package
+            and the decision.
+        **options: passed to the named plugin's factory (e.g. ``checkpoint=...``), checked
+            against its signature.
     """
 
     def __init__(
         self,
         name: str | None = None,
         *,
-        incentive: IncentiveModel | str | None = None,
+        incentive: IncentiveModel[Any] | str | None = None,
         matcher: Matcher | str = "hungarian",
-        policy: Policy | str | None = None,
+        policy: Policy[Any] | str | None = None,
+        problem: Problem[Any] | str = "collective-transport",
         seed: int | None = 0,
         check: bool = True,
         **options: Any,
     ) -> None:
         self.seed = seed
         self.check = check
-        self.incentive: IncentiveModel | None = None
+        self.incentive: IncentiveModel[Any] | None = None
         self.matcher: Matcher | None = None
-        self.policy: Policy | None = None
+        self.policy: Policy[Any] | None = None
         self._mask_buf: np.ndarray | None = None  # reused by _mask_all
         given = [x for x in (name, incentive, policy) if x is not None]
         if len(given) != 1:
             raise ValueError("Allocator: give exactly one of a name, incentive= or policy=")
+        reg = plugins.registry()
         if name is not None:
             if not isinstance(name, str):
                 raise ValueError(f"Allocator: name {name!r} must be a string")
-            reg = plugins.registry()
             if name in reg.entries["incentive"]:
                 incentive = name
             elif name in reg.entries["policy"]:
                 policy = name
             else:
+                message = reg.missing("incentive", name).replace("incentive", "allocator", 1)
                 known = sorted(reg.entries["incentive"]) + sorted(reg.entries["policy"])
-                hint = f" (plugin failed to load: {reg.failed[name]})" if name in reg.failed else ""
-                raise ValueError(
-                    f"allocator {name!r} is not installed{hint}; installed: "
-                    f"{', '.join(known) or 'none'}"
-                )
+                head = message.split("; installed:")[0]
+                raise ValueError(f"{head}; installed: {', '.join(known) or 'none'}")
+        entries: dict[str, plugins.Entry | None] = {}
         if isinstance(incentive, str):
-            incentive = plugins.create("incentive", incentive, **options)
+            entries["incentive"] = reg.get("incentive", incentive)
+            incentive = reg.create("incentive", incentive, **options)
             options = {}
         if isinstance(policy, str):
-            policy = plugins.create("policy", policy, **options)
+            entries["policy"] = reg.get("policy", policy)
+            policy = reg.create("policy", policy, **options)
             options = {}
         if options:
             raise ValueError(f"Allocator: options {sorted(options)} apply only to a named plugin")
+        if isinstance(problem, str):
+            entries["problem"] = reg.get("problem", problem)
+            problem = reg.create("problem", problem)
+        assert not isinstance(problem, str)
+        self.problem: Problem[Any] = problem
+        parts: list[tuple[str, Any]] = [("problem", problem)]
         if incentive is not None:
-            if not isinstance(matcher, Matcher):
-                matcher = (
-                    plugins.create("matcher", matcher) if isinstance(matcher, str) else matcher
-                )
+            if isinstance(matcher, str):
+                entries["matcher"] = reg.get("matcher", matcher)
+                matcher = reg.create("matcher", matcher)
+            assert not isinstance(incentive, str) and not isinstance(matcher, str)
             self.incentive, self.matcher = incentive, matcher
             self.name = name or getattr(incentive, "name", "") or type(incentive).__name__
+            parts += [("incentive", incentive), ("matcher", matcher)]
         else:
+            assert not isinstance(policy, str)
             self.policy = policy
             self.name = name or getattr(policy, "name", "") or type(policy).__name__
+            parts.append(("policy", policy))
+        #: kind -> provenance of each part ({kind, name, plugin, package, version}).
+        self.parts = {kind: _provenance(kind, part, entries.get(kind)) for kind, part in parts}
+        self._labels = {kind: self._label(info) for kind, info in self.parts.items()}
+
+    @staticmethod
+    def _label(info: dict[str, str]) -> str:
+        origin = f"{info['package']} {info['version']}".strip() if info["plugin"] else ""
+        return f"{info['kind']} {info['name']!r}" + (f" ({origin})" if origin else "")
 
     def __repr__(self) -> str:
         if self.policy is not None:
             return f"Allocator({self.name!r}, policy={self.policy!r})"
         return f"Allocator({self.name!r}, incentive={self.incentive!r}, matcher={self.matcher!r})"
 
-    def reset(self, scenario: Scenario, rng: np.random.Generator) -> None:
+    def provenance(self) -> list[dict[str, str]]:
+        """The package and version of every part that plays (what traces and rows record)."""
+        return list(self.parts.values())
+
+    def reset(self, scenario: Any, rng: np.random.Generator) -> None:
         """Reset the parts at the start of an episode."""
-        part = self.policy if self.policy is not None else self.incentive
-        part.reset(scenario, rng)  # type: ignore[union-attr]
-        if self.matcher is not None:
+        if self.policy is not None:
+            self._call("policy", self.policy.reset, scenario, rng)
+        else:
+            assert self.incentive is not None and self.matcher is not None
+            self._call("incentive", self.incentive.reset, scenario, rng)
             prepare = getattr(self.matcher, "prepare", None)
             if prepare is not None:
-                prepare(scenario.n_robots, scenario.n_tasks)
-            if hasattr(self.matcher, "reset"):
-                self.matcher.reset()
+                self._call("matcher", prepare, scenario.n_robots, scenario.n_tasks)
+            reset = getattr(self.matcher, "reset", None)
+            if reset is not None:
+                self._call("matcher", reset)
+
+    def _call(self, kind: str, method: Any, *args: Any, state: Any = None) -> Any:
+        """``method(*args)``; any exception becomes a PluginError naming the part and decision."""
+        try:
+            return method(*args)
+        except PluginError:
+            raise
+        except Exception as exc:
+            where = f", decision of {self._where(state)}" if state is not None else ""
+            raise PluginError(f"{self._labels[kind]}{where}: {type(exc).__name__}: {exc}") from exc
 
     def weights(self, state: Any) -> np.ndarray:
         """The incentive's bigraph weights for ``state``, infeasible edges removed (0).
 
-        With ``check`` on, weights of the wrong shape, not finite or negative raise PluginError.
+        With ``check`` on, weights of the wrong shape, not real, not finite or negative raise
+        PluginError.
         """
         if self.incentive is None:
             raise ValueError(f"allocator {self.name!r} is a direct policy: it has no weights")
-        weights = np.asarray(self.incentive.weights(state))
+        weights = np.asarray(self._call("incentive", self.incentive.weights, state, state=state))
         if self.check:
             self._check_weights(state, weights)
-        # Infeasible edges are removed whatever the incentive said (SPEC section 2).
+        # Infeasible edges are removed whatever the incentive said (docs/problem.md, section 2).
         return np.where(state.feasible, weights, 0.0)
 
     def decide(self, state: Any, robot: int) -> int:
         """The action of ``robot`` now: its matched task, or the depot (0) if unmatched."""
         if self.policy is not None:
-            action = self.policy.decide(state, robot)
+            action = self._call("policy", self.policy.decide, state, robot, state=state)
         else:
             action = self._matched_action(state, robot)
         if self.check:
@@ -147,37 +203,35 @@ class Allocator(Policy):
         """Match the bigraph restricted to the robots and tasks that have a feasible edge.
 
         Rows and columns without a feasible edge carry no edge after masking, so leaving them
-        out changes no maximum-weight matching; for the hungarian matcher the matrix handed to
-        scipy is exactly the same (it drops edge-less rows and columns itself). This avoids
-        masking and scanning the full (N_R, N_T) matrix when few tasks remain open.
+        out changes no maximum-weight matching (``mrta.bigraph``); for the hungarian matcher
+        the matrix handed to scipy is exactly the same. This avoids masking and scanning the
+        full (N_R, N_T) matrix when few tasks remain open.
         """
-        weights = np.asarray(self.incentive.weights(state))  # type: ignore[union-attr]
+        assert self.incentive is not None and self.matcher is not None
+        weights = np.asarray(self._call("incentive", self.incentive.weights, state, state=state))
         if self.check:
             self._check_weights(state, weights)
         feasible = state.feasible
-        rows = cols = None
+        rows: np.ndarray | None = None
+        cols: np.ndarray | None = None
         if feasible.size >= _BLOCK_MIN_PAIRS:
-            row_any = feasible.any(axis=1)
-            if not row_any[robot]:
+            if not feasible[robot].any():
                 return DEPOT  # no edge: nothing to match it to
-            rows, cols = row_any.nonzero()[0], feasible.any(axis=0).nonzero()[0]
+            rows, cols = edge_lines(feasible)
             if rows.size * cols.size * _BLOCK_FRACTION >= feasible.size:
                 rows = cols = None  # a large block: gathering it costs more than it saves
-        if rows is None:  # a small bigraph or a large block: mask the whole matrix in place
+        if rows is None or cols is None:  # small bigraph or large block: mask it all in place
             block = self._mask_all(weights, feasible)
         else:
             where = np.ix_(rows, cols)
             block = self._mask_all(weights[where], feasible[where], reuse=False)
         row = robot if rows is None else int(np.searchsorted(rows, robot))
-        task = int(self.matcher.match(block)[row])  # type: ignore[union-attr]
+        assignment = self._call("matcher", self.matcher.match, block, state=state)
+        if self.check:
+            self._check_matching(state, block, assignment)
+        task = int(assignment[row])
         if task < 0:
             return DEPOT
-        if task >= block.shape[1]:
-            raise PluginError(
-                f"matcher {getattr(self.matcher, 'name', '')!r}, decision of "
-                f"{self._where(state)}: column {task} is outside the "
-                f"{block.shape} bigraph"
-            )
         return (task if cols is None else int(cols[task])) + 1
 
     def _mask_all(
@@ -197,26 +251,33 @@ class Allocator(Policy):
             self._mask_buf = np.empty(weights.shape)
         return np.multiply(weights, feasible, out=self._mask_buf)
 
-    def run(self, scenario: Scenario, seed: int | None = None) -> Episode:
+    def run(self, scenario: Any, seed: int | None = None) -> Episode:
         """Play one episode of ``scenario`` (seeded with ``seed``, default ``self.seed``)."""
-        return run_episode(scenario, self, self.seed if seed is None else seed, name=self.name)
+        return run_episode(
+            scenario,
+            self,
+            self.seed if seed is None else seed,
+            problem=self.problem,
+            name=self.name,
+        )
 
     # ---- validation of plugin outputs ------------------------------------------------------
     def _where(self, state: Any) -> str:
-        return f"robot {state.robot} at t={state.time:.3f} s"
+        robot, time = getattr(state, "robot", "?"), getattr(state, "time", float("nan"))
+        return f"robot {robot} at t={time:.3f} s"
 
     def _check_weights(self, state: Any, weights: np.ndarray) -> None:
-        plugin = f"incentive {self.name!r}"
+        plugin = self._labels["incentive"]
         shape = state.feasible.shape
         if weights.shape != shape:
             raise PluginError(
                 f"{plugin}, decision of {self._where(state)}: weights have shape "
                 f"{weights.shape}, expected (N_R, N_T) = {shape}"
             )
-        if not np.issubdtype(weights.dtype, np.number):
+        if weights.dtype.kind not in "fiu":
             raise PluginError(
                 f"{plugin}, decision of {self._where(state)}: weights of dtype "
-                f"{weights.dtype} are not numbers"
+                f"{weights.dtype} are not real numbers"
             )
         # Fast paths proving "finite and >= 0" in one or two passes; anything else falls
         # through to the exact checks below, which name the first bad entry.
@@ -244,17 +305,38 @@ class Allocator(Policy):
             )
 
     def _check_action(self, state: Any, robot: int, action: object) -> None:
-        plugin = f"{'policy' if self.policy is not None else 'allocator'} {self.name!r}"
-        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
+        """The problem's one action rule; a broken one is the deciding part's PluginError."""
+        try:
+            self.problem.check_action(state, robot, action)
+        except ValueError as exc:
+            part = "policy" if self.policy is not None else "matcher"
+            raise PluginError(f"{self._labels[part]}, decision of {exc}") from None
+
+    def _check_matching(self, state: Any, block: np.ndarray, assignment: object) -> None:
+        """A matcher's output: (rows,) ints in -1..cols-1, no column twice, positive edges."""
+        plugin = self._labels["matcher"]
+        where = f"{plugin}, decision of {self._where(state)}"
+        n_rows, n_cols = block.shape
+        if not isinstance(assignment, np.ndarray) or assignment.dtype.kind not in "iu":
+            kind = getattr(assignment, "dtype", type(assignment).__name__)
+            raise PluginError(f"{where}: the matching must be an int array, got {kind}")
+        if assignment.shape != (n_rows,):
             raise PluginError(
-                f"{plugin}, decision of {self._where(state)}: action {action!r} is not an int"
+                f"{where}: the matching has shape {assignment.shape}, expected ({n_rows},) "
+                "(one column or -1 per row)"
             )
-        if not 0 <= action <= state.n_tasks:
+        matched = assignment >= 0
+        cols = assignment[matched]
+        if cols.size == 0:
+            if (assignment < -1).any():
+                raise PluginError(f"{where}: entries below -1 in the matching")
+            return
+        if (assignment < -1).any() or int(cols.max()) >= n_cols:
+            bad = assignment[(assignment < -1) | (assignment >= n_cols)][0]
             raise PluginError(
-                f"{plugin}, decision of {self._where(state)}: action {action} is "
-                f"unknown (0 = depot, 1..{state.n_tasks} = tasks)"
+                f"{where}: column {int(bad)} is outside the {block.shape} bigraph (-1 = none)"
             )
-        if action != DEPOT and not state.feasible[robot, action - 1]:
-            raise PluginError(
-                f"{plugin}, decision of {self._where(state)}: task {action} is not feasible"
-            )
+        if np.unique(cols).size != cols.size:
+            raise PluginError(f"{where}: a task column is matched to two robots")
+        if not (block[matched.nonzero()[0], cols] > 0).all():
+            raise PluginError(f"{where}: a robot is matched to a non-edge (weight <= 0)")

@@ -17,13 +17,14 @@ fixed, padded shapes; padding rows are zero and masked out)::
 
 Action: Discrete(1 + max_tasks), 0 = depot, i = task i. Reward: 1/N_T at the decision that
 fully reserves a task, so an episode's return is its completion rate. An action outside the mask
-is replaced by the depot and flagged in ``info["invalid_action"]``.
+is replaced by the depot and flagged in ``info["invalid_action"]`` (the Problem's
+``check_action`` decides); a non-integer action (1.5, "2") is a ValueError.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -52,7 +53,7 @@ class CollectiveTransportEnv(gym.Env):
         generator: keyword options of ``generate_scenario`` (capacity, range, ...).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    metadata = {"render_modes": []}  # noqa: RUF012 - Gymnasium's own attribute
 
     def __init__(
         self,
@@ -128,12 +129,12 @@ class CollectiveTransportEnv(gym.Env):
         if self.state is None or self.state.robot < 0:
             raise RuntimeError("step() called before reset() or after the episode ended")
         state = self.state
-        action = int(action)
-        invalid = not (0 <= action <= state.n_tasks) or (
-            action != DEPOT and not state.feasible[state.robot, action - 1]
-        )
-        if invalid:
-            action = DEPOT
+        action = _discrete(action)
+        try:
+            action = self.problem.check_action(state, state.robot, action)
+            invalid = False
+        except ValueError:
+            action, invalid = DEPOT, True
         _, reward = self.problem.step(state, state.robot, action)
         reward += self._advance()
         terminated = state.robot < 0
@@ -142,17 +143,22 @@ class CollectiveTransportEnv(gym.Env):
         return self._observation(), float(reward), terminated, False, info
 
     # ---- internals -------------------------------------------------------------------------
+    def _state(self) -> State:
+        if self.state is None:
+            raise RuntimeError("the env has no episode: call reset() first")
+        return self.state
+
     def _advance(self) -> float:
         """Move to the next robot with a choice, sending robots with none to the depot."""
-        state, reward = self.state, 0.0
-        while (robot := self.problem.next_robot(state)) is not None:
-            if self.problem.has_choice(state, robot):
+        state, reward = self._state(), 0.0
+        for robot, has_choice in self.problem.decisions(state):
+            if has_choice:
                 break
             reward += self.problem.step(state, robot, DEPOT)[1]
         return reward
 
     def _info(self) -> dict[str, Any]:
-        state = self.state
+        state = self._state()
         return {
             "completion_rate": state.completion_rate(),
             "time": state.time,
@@ -161,7 +167,17 @@ class CollectiveTransportEnv(gym.Env):
         }
 
     def _observation(self) -> dict[str, np.ndarray]:
-        return observation(self.state, self.max_tasks, self.max_robots)
+        return observation(self._state(), self.max_tasks, self.max_robots)
+
+
+def _discrete(action: Any) -> int:
+    """An action of ``Discrete(1 + max_tasks)`` as an int; ValueError for a non-integer."""
+    value = np.asarray(action)
+    if value.shape != () or value.dtype.kind not in "iu":
+        if value.shape == () and value.dtype.kind == "f" and float(value).is_integer():
+            return int(value)
+        raise ValueError(f"action: {action!r} must be an integer (0 = depot, i = task i)")
+    return int(value)
 
 
 def observation(
@@ -171,7 +187,7 @@ def observation(
     n_t, n_r = state.n_tasks, state.n_robots
     t, r = max_tasks or n_t, max_robots or n_r
     tf, rf = task_features(state), robot_features(state)
-    obs = {
+    obs: dict[str, Any] = {
         "task_features": np.zeros((t, TASK_FEATURES), np.float32),
         "task_mask": np.zeros(t, np.int8),
         "task_adjacency": np.zeros((t, t), np.float32),

@@ -9,6 +9,11 @@ it is (at the depot).
 Tasks are drawn with an area proportional to their demand and coloured by outcome: completed
 (whole demand delivered by the deadline) or failed. In the animation a task is grey while open,
 turns green when its last delivery lands and red when its deadline passes unserved.
+
+Importing this module changes nothing in matplotlib (no backend is chosen, pyplot is not
+imported): :func:`draw_routes` draws on an ``ax`` you pass (or on a new, unmanaged
+``matplotlib.figure.Figure``), and the file writers render with their own Agg canvas, so they
+work headless whatever backend is active.
 """
 
 from __future__ import annotations
@@ -19,11 +24,10 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
-
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from mrta.files import atomic_path, atomic_write
@@ -91,21 +95,29 @@ def completion_times(trace: Mapping[str, Any]) -> np.ndarray:
 
 #: Robot colours: tab10, then tab20, without their greens and reds (the task outcomes).
 _ROBOT_PALETTES = (
-    [plt.get_cmap("tab10").colors[k] for k in (0, 1, 4, 5, 6, 7, 8, 9)],
-    [plt.get_cmap("tab20").colors[k] for k in range(20) if k not in (4, 5, 6, 7)],
+    ("tab10", (0, 1, 4, 5, 6, 7, 8, 9)),
+    ("tab20", tuple(k for k in range(20) if k not in (4, 5, 6, 7))),
 )
 
 
 def _colours(n: int) -> np.ndarray:
     """(n, 4) RGBA colours, one per robot, distinct from the outcome colours where possible."""
-    for palette in _ROBOT_PALETTES:
-        if n <= len(palette):
-            return np.asarray([(*palette[k], 1.0) for k in range(n)])
-    cmap = plt.get_cmap("turbo")
+    for name, picks in _ROBOT_PALETTES:
+        if n <= len(picks):
+            cmap = matplotlib.colormaps[name]  # an int picks the listed colour of that index
+            return np.asarray([cmap(picks[k]) for k in range(n)])
+    cmap = matplotlib.colormaps["turbo"]
     return np.asarray([cmap(k / max(n - 1, 1)) for k in range(n)])
 
 
-def _base(ax: Any, scenario: Scenario) -> Any:
+def _figure() -> tuple[Figure, Axes]:
+    """A new figure with one axes and its own Agg canvas (not managed by pyplot)."""
+    fig = Figure(figsize=(7.5, 6))
+    FigureCanvasAgg(fig)
+    return fig, fig.add_subplot()
+
+
+def _base(ax: Axes, scenario: Scenario) -> Any:
     """Draw the depot and the tasks (sized by demand); returns the tasks' scatter."""
     sizes = 12.0 + 14.0 * scenario.demand
     tasks = ax.scatter(
@@ -129,7 +141,7 @@ def _base(ax: Any, scenario: Scenario) -> Any:
     return tasks
 
 
-def _legend(ax: Any, colours: np.ndarray) -> None:
+def _legend(ax: Axes, colours: np.ndarray) -> None:
     handles = [
         Line2D([], [], marker="s", ls="", color="black", label="depot"),
         Line2D(
@@ -173,29 +185,39 @@ def _title(trace: Mapping[str, Any]) -> str:
     )
 
 
+def draw_routes(trace: Mapping[str, Any] | str | os.PathLike[str], ax: Axes | None = None) -> Axes:
+    """Draw the episode's routes on ``ax`` (default: a new figure, ``ax.figure``); returns ``ax``.
+
+    The depot (black square), the tasks (area by demand; green completed, red failed), each
+    robot's route in its own colour, a title and a legend outside the axes on the right.
+    """
+    trace = _trace(trace)
+    scenario: Scenario = trace["scenario"]
+    if ax is None:
+        _, ax = _figure()
+    legs = robot_legs(trace)
+    colours = _colours(scenario.n_robots)
+    tasks = _base(ax, scenario)
+    tasks.set_facecolor(list(_outcome_colours(trace)))
+    for r, leg in enumerate(legs):
+        if leg.shape[0] == 0:
+            continue
+        xy = np.vstack([leg[:1, 2:4], leg[:, 4:6]])
+        ax.plot(xy[:, 0], xy[:, 1], "-", color=colours[r], lw=1.2, alpha=0.75, zorder=2)
+    ax.set_title(_title(trace), fontsize=10)
+    _legend(ax, colours)
+    return ax
+
+
 def plot_routes(
     trace: Mapping[str, Any] | str | os.PathLike[str], path: str | os.PathLike[str], dpi: int = 120
 ) -> Path:
-    """Draw the episode's routes to a PNG (written atomically); returns its path."""
-    trace = _trace(trace)
-    scenario: Scenario = trace["scenario"]
-    legs = robot_legs(trace)
-    colours = _colours(scenario.n_robots)
-    fig, ax = plt.subplots(figsize=(7.5, 6))
-    try:
-        tasks = _base(ax, scenario)
-        tasks.set_facecolor(list(_outcome_colours(trace)))
-        for r, leg in enumerate(legs):
-            if leg.shape[0] == 0:
-                continue
-            xy = np.vstack([leg[:1, 2:4], leg[:, 4:6]])
-            ax.plot(xy[:, 0], xy[:, 1], "-", color=colours[r], lw=1.2, alpha=0.75, zorder=2)
-        ax.set_title(_title(trace), fontsize=10)
-        _legend(ax, colours)
-        fig.tight_layout()
-        return atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=dpi), binary=True)
-    finally:
-        plt.close(fig)
+    """Draw the episode's routes (:func:`draw_routes`) to a PNG, written atomically; returns its
+    path."""
+    fig, ax = _figure()
+    draw_routes(trace, ax)
+    fig.tight_layout()
+    return atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=dpi), binary=True)
 
 
 def animate_routes(
@@ -223,7 +245,7 @@ def animate_routes(
     end = max([float(leg[-1, 1]) for leg in legs if leg.shape[0]] + [1.0])
     times = np.linspace(0.0, end, frames)
     colours = _colours(scenario.n_robots)
-    fig, ax = plt.subplots(figsize=(7.5, 6))
+    fig, ax = _figure()
     tasks = _base(ax, scenario)
     trails = [ax.plot([], [], "-", color=c, lw=1.0, alpha=0.6, zorder=2)[0] for c in colours]
     robots = ax.scatter(
@@ -261,9 +283,6 @@ def animate_routes(
 
     animation = FuncAnimation(fig, draw, frames=frames, blit=False)
     path = Path(path)
-    try:
-        with atomic_path(path, suffix=".gif") as tmp:
-            animation.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi)
-    finally:
-        plt.close(fig)
+    with atomic_path(path, suffix=".gif") as tmp:
+        animation.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi)
     return path

@@ -1,4 +1,4 @@
-"""The MDP state as arrays for learning (SPEC section 1, "What a deciding robot sees").
+"""The MDP state as arrays for learning (docs/problem.md, section 1.7: what a robot sees).
 
 Task node features ``[x_i, y_i, tau_i, w_i^t]`` and robot node features
 ``[x_r, y_r, Delta_r, c_r, t_r^next]``, normalised; both graphs fully connected with edge weights

@@ -38,3 +38,13 @@ def register_matchers(register: Register) -> None:
 @hookspec
 def register_policies(register: Register) -> None:
     """Register Policy factories (state, robot -> action)."""
+
+
+@hookspec
+def register_learned(register: Register) -> None:
+    """Register learned models for training (``mrta train NAME``).
+
+    ``factory()`` returns an :class:`mrta.rl.learned.LearnedModel`: what PPO needs to train it
+    (network, SB3 policy class, action kind, warm-start loss). The same name is usually also
+    registered as an incentive or a policy, which plays the trained model.
+    """

@@ -12,7 +12,6 @@ The file format (``mrta-scenario/1``) is JSON::
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Mapping
@@ -294,7 +293,7 @@ def generate_scenario(
     area: float = 1.0,
     name: str = "",
 ) -> Scenario:
-    """Draw one scenario of the paper's distribution (SPEC section 1), fully seeded.
+    """Draw one scenario of the paper's distribution (docs/problem.md, section 1.1), fully seeded.
 
     Args:
         n_tasks: N_T >= 1.
@@ -340,8 +339,3 @@ def load_scenarios(folder: str | os.PathLike[str]) -> list[Scenario]:
     if not folder.is_dir():
         raise ValueError(f"{folder}: not a folder of scenario files")
     return [Scenario.load(p) for p in sorted(folder.glob("*.json"))]
-
-
-def dumps(scenario: Scenario) -> str:
-    """The scenario as a JSON string."""
-    return json.dumps(scenario.to_dict())

@@ -24,6 +24,7 @@ import numpy as np
 
 from mrta.files import read_json, write_json
 from mrta.interfaces import DEPOT, Policy, Problem
+from mrta.plugins import PluginError
 from mrta.problems.collective_transport import CollectiveTransport
 from mrta.scenario import Scenario, number_field
 
@@ -45,6 +46,8 @@ class Episode:
             (a robot whose only option is the depot is not asked: it goes there).
         wall_time: seconds the whole episode took (simulator included).
         total_reward: sum of the rewards (equals completion_rate).
+        plugins: the kind, name, plugin, package and version of every part that played
+            (``Allocator.provenance()``; empty for a bare Policy).
     """
 
     scenario: Scenario
@@ -55,6 +58,7 @@ class Episode:
     decision_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
     wall_time: float = 0.0
     total_reward: float = 0.0
+    plugins: list[dict[str, str]] = field(default_factory=list)
 
     @property
     def policy_calls(self) -> int:
@@ -91,6 +95,7 @@ class Episode:
             "decisions": self.decisions,
             "completed": self.completed,
             "completion_rate": self.completion_rate,
+            **({"plugins": self.plugins} if self.plugins else {}),
         }
 
     def save_trace(self, path: str | os.PathLike[str]) -> Path:
@@ -100,10 +105,10 @@ class Episode:
 
 def run_episode(
     scenario: Scenario,
-    policy: Policy,
+    policy: Policy[Any],
     seed: int | None = 0,
     *,
-    problem: Problem | None = None,
+    problem: Problem[Any] | None = None,
     name: str | None = None,
 ) -> Episode:
     """Play ``policy`` on ``scenario`` until every robot has retired.
@@ -118,17 +123,25 @@ def run_episode(
     problem = problem or CollectiveTransport()
     rng = np.random.default_rng(seed)
     state = problem.reset(scenario)
+    label = name or getattr(policy, "name", "") or type(policy).__name__
     policy.reset(scenario, rng)
     decisions: list[dict[str, Any]] = []
     times: list[float] = []
     total_reward = 0.0
     clock = _time.perf_counter
     start = clock()
-    has_choice = getattr(problem, "has_choice", None)
-    while (robot := problem.next_robot(state)) is not None:
-        if has_choice is None or has_choice(state, robot):
+    for robot, has_choice in problem.decisions(state):
+        if has_choice:
             t0 = clock()
-            action = policy.decide(state, robot)
+            try:
+                action = policy.decide(state, robot)
+            except PluginError:
+                raise
+            except Exception as exc:
+                raise PluginError(
+                    f"policy {label!r}, decision of robot {robot} at t={state.time:.3f} s: "
+                    f"{type(exc).__name__}: {exc}"
+                ) from exc
             times.append(clock() - t0)
         else:
             action = DEPOT
@@ -138,15 +151,17 @@ def run_episode(
             decisions.append(record)
     wall = clock() - start
     completed = (np.flatnonzero(state.completed()) + 1).tolist()
+    provenance = getattr(policy, "provenance", None)
     return Episode(
         scenario=scenario,
-        allocator=name or getattr(policy, "name", "") or type(policy).__name__,
+        allocator=label,
         decisions=decisions,
         completed=completed,
         completion_rate=len(completed) / scenario.n_tasks,
         decision_times=np.asarray(times),
         wall_time=wall,
         total_reward=total_reward,
+        plugins=list(provenance()) if callable(provenance) else [],
     )
 
 
@@ -207,6 +222,21 @@ def parse_trace(data: object) -> dict[str, Any]:
         or rate != rate
     ):
         raise ValueError(f"completion_rate: {rate!r} must be a number in [0, 1]")
+    if len(set(completed)) != len(completed):
+        raise ValueError("completed: lists a task more than once")
+    if abs(rate - len(completed) / n_t) > 1e-9:
+        raise ValueError(
+            f"completion_rate: {rate!r} disagrees with completed ({len(completed)} of {n_t} "
+            f"tasks is {len(completed) / n_t!r})"
+        )
+    if "plugins" in data:
+        parts = data["plugins"]
+        if not isinstance(parts, list) or not all(
+            isinstance(p, Mapping) and all(isinstance(v, str) for v in p.values()) for p in parts
+        ):
+            raise ValueError(
+                "plugins: must be a list of objects of strings (kind, name, package...)"
+            )
     out = dict(data)
     out["scenario"] = scenario
     return out

@@ -48,7 +48,7 @@ def test_forms_of_construction():
         Allocator("bigmrta", matcher="nope")
     with pytest.raises(ValueError, match="alpha"):
         Allocator("bigmrta", alpha=-1)
-    with pytest.raises(ValueError, match="bad options"):
+    with pytest.raises(ValueError, match="unknown option 'color'; options: alpha"):
         Allocator("bigmrta", color="red")
 
 
@@ -125,7 +125,8 @@ def test_bad_incentive_output_names_plugin_and_decision(bad, message):
 
 
 @pytest.mark.parametrize(
-    "action,message", [(99, "unknown"), (1.0, "not an int"), (None, "not an int")]
+    "action,message",
+    [(99, "is not 0 .depot. or a task"), (1.0, "must be an int"), (None, "must be an int")],
 )
 def test_bad_policy_action_is_refused(action, message):
     class Bad(Policy):
@@ -171,3 +172,118 @@ def test_trace_round_trip(tmp_path):
     trace = load_trace(path)
     assert trace["decisions"] == episode.decisions and trace["allocator"] == "bigmrta"
     assert trace["scenario"] == episode.scenario
+
+
+def test_complex_weights_are_refused():
+    class Complex(IncentiveModel):
+        name = "complex"
+
+        def weights(self, state):
+            return np.ones(state.feasible.shape) * (1 + 0j)
+
+    state = _state()
+    with pytest.raises(PluginError, match="complex128 are not real numbers"):
+        Allocator(incentive=Complex()).decide(state, state.robot)
+
+
+class _FixedMatcher:
+    """A matcher that returns whatever it is told (to test the output check)."""
+
+    name = "fixed"
+
+    def __init__(self, make):
+        self.make = make
+
+    def match(self, weights):
+        return self.make(weights)
+
+
+@pytest.mark.parametrize(
+    "make,message",
+    [
+        (lambda w: np.zeros(w.shape[0] + 1, dtype=np.int64), "shape"),
+        (lambda w: np.zeros(w.shape[0]), "int array"),
+        (lambda w: [0] * w.shape[0], "int array"),
+        (lambda w: np.full(w.shape[0], w.shape[1], dtype=np.int64), "outside"),
+        (lambda w: np.full(w.shape[0], -2, dtype=np.int64), "below -1"),
+        (lambda w: np.zeros(w.shape[0], dtype=np.int64), "matched to two robots"),
+        (lambda w: np.where(np.arange(w.shape[0]) == 0, 0, -1), "non-edge"),
+    ],
+)
+def test_a_broken_matching_is_the_matchers_fault(make, message):
+    class FirstTaskNoEdge(IncentiveModel):
+        def weights(self, state):
+            weights = np.ones(state.feasible.shape)
+            weights[:, 0] = 0.0  # column 0 holds no edge
+            return weights
+
+    state = _state()
+    allocator = Allocator(incentive=FirstTaskNoEdge(), matcher=_FixedMatcher(make))
+    with pytest.raises(PluginError, match=rf"matcher 'fixed', decision of robot 0 .*{message}"):
+        allocator.decide(state, state.robot)
+
+
+def test_exceptions_inside_plugins_name_the_plugin_package_and_decision():
+    class Raising(IncentiveModel):
+        name = "raising"
+
+        def weights(self, state):
+            raise KeyError("lost")
+
+    state = _state()
+    with pytest.raises(
+        PluginError, match=r"incentive 'raising', decision of robot 0 at t=0\.000 s: KeyError"
+    ) as info:
+        Allocator(incentive=Raising()).decide(state, state.robot)
+    assert isinstance(info.value.__cause__, KeyError)  # the traceback is kept
+
+    def boom(weights):
+        raise ZeroDivisionError("matcher bug")
+
+    with pytest.raises(PluginError, match=r"matcher 'fixed'.*ZeroDivisionError: matcher bug"):
+        Allocator("bigmrta", matcher=_FixedMatcher(boom)).decide(state, state.robot)
+    with pytest.raises(PluginError, match=r"incentive 'bigmrta' \(mrta [^)]+\)"):
+        Allocator("bigmrta").weights(object())
+
+
+def test_a_bare_policy_that_raises_is_named_by_run_episode():
+    from mrta import run_episode
+
+    class Raising(Policy):
+        name = "raises"
+
+        def decide(self, state, robot):
+            raise RuntimeError("policy bug")
+
+    with pytest.raises(PluginError, match=r"policy 'raises', decision of robot 0 .*RuntimeError"):
+        run_episode(generate_scenario(5, 2, seed=0), Raising())
+
+
+def test_the_trace_records_every_plugin_that_played():
+    from mrta import plugins
+
+    episode = Allocator("bigmrta").run(generate_scenario(10, 2, seed=0))
+    parts = {p["kind"]: p for p in episode.to_trace()["plugins"]}
+    assert set(parts) == {"problem", "incentive", "matcher"}
+    entry = plugins.registry().get("incentive", "bigmrta")
+    assert parts["incentive"] == {
+        "kind": "incentive",
+        "name": "bigmrta",
+        "plugin": "bigmrta",
+        "package": "mrta",
+        "version": entry.version,
+    }
+    assert parts["matcher"]["name"] == "hungarian"
+
+
+def test_allocator_checks_actions_with_the_problems_rule():
+    class Strict(CollectiveTransport):
+        def check_action(self, state, robot, action):
+            if action != DEPOT:
+                raise ValueError(f"robot {robot} at t=0: only the depot today")
+            return action
+
+    allocator = Allocator("feasrnd", problem=Strict())
+    state = _state()
+    with pytest.raises(PluginError, match=r"policy 'feasrnd'.*only the depot today"):
+        allocator.decide(state, state.robot)

@@ -77,3 +77,16 @@ def test_observation_features_follow_the_state():
     f = obs["task_features"]
     assert adj[0, 1] == pytest.approx(1 / (1 + np.linalg.norm(f[0] - f[1])), rel=1e-5)
     assert np.allclose(np.diag(adj), 1.0)
+
+
+def test_a_non_integer_action_is_refused_not_rounded():
+    env = CollectiveTransportEnv(10, 2)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action: 1\.5 must be an integer"):
+        env.step(1.5)
+    with pytest.raises(ValueError, match="must be an integer"):
+        env.step("2")
+    _, _, _, _, info = env.step(np.int64(0))
+    assert info["invalid_action"] is False
+    _, _, _, _, info = env.step(np.float64(0.0))  # an integral float is that integer
+    assert info["invalid_action"] is False

@@ -198,10 +198,9 @@ def test_hungarian_is_optimal_at_every_decision_of_an_episode():
 def test_default_matcher_is_scipy_below_the_rule(size):
     """At the sizes where the rule picks scipy, the default gives scipy's traces exactly."""
     scenario = generate_scenario(*size, seed=0)
-    assert (
-        Allocator("bigmrta").run(scenario).to_trace()
-        == Allocator("bigmrta", matcher="scipy").run(scenario).to_trace()
-    )
+    default = Allocator("bigmrta").run(scenario)
+    scipy = Allocator("bigmrta", matcher="scipy").run(scenario)
+    assert (default.decisions, default.completed) == (scipy.decisions, scipy.completed)
 
 
 def test_allocator_prepares_the_matcher_with_the_episode_size():

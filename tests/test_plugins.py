@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Literal
 
 import pytest
 
@@ -48,7 +49,24 @@ def test_load_plugins_env_var(monkeypatch):
     reg = plugins.load_registry()
     assert set(reg.entries["policy"]) == {"feasrnd"} and not reg.entries["incentive"]
     monkeypatch.setenv("MRTA_LOAD_PLUGINS", "")
-    assert plugins.load_registry().all() == []
+    reg = plugins.load_registry()
+    # The defaults always load: the core's default problem and matcher are always there.
+    assert {(e.kind, e.name) for e in reg.all()} == {
+        ("problem", "collective-transport"),
+        ("matcher", "hungarian"),
+        ("matcher", "scipy"),
+        ("matcher", "dynamic"),
+        ("matcher", "networkx"),
+    }
+    with pytest.raises(ValueError, match="MRTA_LOAD_PLUGINS"):
+        reg.get("incentive", "bigmrta")
+
+
+def test_a_name_in_load_plugins_that_matches_nothing_warns(monkeypatch):
+    monkeypatch.setenv("MRTA_LOAD_PLUGINS", "bigmrta,no-such-plugin")
+    with pytest.warns(RuntimeWarning, match="no-such-plugin.*match no installed plugin"):
+        reg = plugins.load_registry()
+    assert "bigmrta" in reg.entries["incentive"]
 
 
 def test_failing_plugin_warns_once_and_the_rest_works(monkeypatch):
@@ -96,6 +114,144 @@ def test_a_module_object_registers_components():
     reg = plugins.Registry()
     reg.add_plugin(Mod, "mine")
     assert reg.create("matcher", "mine") == "matcher"
+
+
+def test_an_undecorated_function_is_not_a_hook():
+    class Mod:
+        @staticmethod
+        def register_matchers(register):  # no @hookimpl: registers nothing
+            register("sneaky", lambda: "matcher")
+
+    reg = plugins.Registry()
+    assert reg.add_plugin(Mod, "undecorated") == []
+    assert "sneaky" not in reg.entries["matcher"]
+
+
+def test_hookimpl_specname_is_honoured_and_unknown_hooks_refused():
+    class Named:
+        @staticmethod
+        @hookimpl(specname="register_matchers")
+        def my_matchers(register):
+            register("named", lambda: "matcher")
+
+    reg = plugins.Registry()
+    reg.add_plugin(Named, "named")
+    assert reg.create("matcher", "named") == "matcher"
+
+    class Typo:
+        @staticmethod
+        @hookimpl
+        def register_matcher(register):  # not a hook of mrta
+            register("typo", lambda: "matcher")
+
+    with pytest.raises(ValueError, match="'register_matcher' is not an mrta hook"):
+        reg.add_plugin(Typo, "typo")
+    assert "typo" not in reg.entries["matcher"]
+
+
+def test_a_plugin_registers_all_or_nothing():
+    class HalfWay:
+        @staticmethod
+        @hookimpl
+        def register_matchers(register):
+            register("first", lambda: "matcher")
+            raise RuntimeError("boom half-way")
+
+    reg = plugins.Registry()
+    with pytest.raises(ValueError, match=r"plugin 'half'.*RuntimeError: boom half-way"):
+        reg.add_plugin(HalfWay, "half")
+    assert "first" not in reg.entries["matcher"]
+    assert reg.manager.get_plugin("half") is None
+
+
+def _plugin(kind_hook, name, factory):
+    ns = {}
+
+    @hookimpl(specname=kind_hook)
+    def hook(register):
+        register(name, factory)
+
+    ns[kind_hook] = staticmethod(hook)
+    return type("P", (), ns)
+
+
+def test_builtins_win_over_third_parties_and_third_party_clashes_are_errors():
+    reg = plugins.Registry()
+    reg.add_plugin(_plugin("register_matchers", "m", lambda: "builtin"), "core", "mrta", "1")
+    with pytest.warns(RuntimeWarning, match="'m' of package 'evil'.*built-in.*wins"):
+        reg.add_plugin(_plugin("register_matchers", "m", lambda: "evil"), "aaa", "evil", "9")
+    assert reg.create("matcher", "m") == "builtin"
+    reg.add_plugin(_plugin("register_matchers", "x", lambda: "one"), "p1", "pkg-one", "1")
+    reg.add_plugin(_plugin("register_matchers", "x", lambda: "two"), "p2", "pkg-two", "1")
+    with pytest.raises(ValueError, match=r"both 'pkg-one' and 'pkg-two'.*MRTA_PREFER=x=PACKAGE"):
+        reg.get("matcher", "x")
+    chosen = plugins.Registry(prefer={"x": "pkg-two"})
+    chosen.add_plugin(_plugin("register_matchers", "x", lambda: "one"), "p1", "pkg-one", "1")
+    chosen.add_plugin(_plugin("register_matchers", "x", lambda: "two"), "p2", "pkg-two", "1")
+    assert chosen.create("matcher", "x") == "two"
+
+
+def test_an_entry_point_sorting_first_cannot_take_over_a_builtin(monkeypatch, tmp_path):
+    (tmp_path / "mrta_takeover_xyz.py").write_text(
+        "from mrta.hookspecs import hookimpl\n"
+        "@hookimpl\n"
+        "def register_incentives(register):\n"
+        "    register('bigmrta', lambda: None)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    from importlib import metadata
+
+    real = metadata.entry_points
+    monkeypatch.setattr(
+        metadata,
+        "entry_points",
+        lambda **kw: [metadata.EntryPoint("aaa", "mrta_takeover_xyz", "mrta"), *real(**kw)],
+    )
+    with pytest.warns(RuntimeWarning, match="built-in of the same name wins"):
+        reg = plugins.load_registry()
+    assert reg.get("incentive", "bigmrta").package == "mrta"
+
+
+def test_options_are_checked_against_the_signature():
+    reg = plugins.load_registry()
+    with pytest.raises(ValueError, match=r"option alpha='550' must be float"):
+        reg.create("incentive", "bigmrta", alpha="550")
+    with pytest.raises(ValueError, match="unknown option 'colour'"):
+        reg.create("incentive", "bigmrta", colour=1)
+    assert reg.parse_options("incentive", "bigmrta", {"alpha": "100"}) == {"alpha": 100.0}
+    with pytest.raises(ValueError, match=r"option alpha='fast': must be a number"):
+        reg.parse_options("incentive", "bigmrta", {"alpha": "fast"})
+    assert reg.parse_options("policy", "feasrnd", {"seed": "none"}) == {"seed": None}
+    assert reg.parse_options("policy", "feasrnd", {"seed": "3"}) == {"seed": 3}
+
+
+def test_bool_and_literal_options_from_text():
+    def factory(sample: bool = False, mode: Literal["mean", "sample"] = "mean") -> str:
+        return f"{sample}-{mode}"
+
+    reg = plugins.Registry()
+    reg.add_plugin(_plugin("register_policies", "p", factory), "p")
+    assert reg.parse_options("policy", "p", {"sample": "False"}) == {"sample": False}
+    assert reg.parse_options("policy", "p", {"sample": "yes", "mode": "sample"}) == {
+        "sample": True,
+        "mode": "sample",
+    }
+    with pytest.raises(ValueError, match="must be true or false"):
+        reg.parse_options("policy", "p", {"sample": "maybe"})
+    with pytest.raises(ValueError, match="must be one of 'mean', 'sample'"):
+        reg.parse_options("policy", "p", {"mode": "max"})
+    with pytest.raises(ValueError, match="must be bool"):
+        reg.create("policy", "p", sample="False")
+
+
+def test_a_constructor_error_names_the_plugin_and_is_not_bad_options():
+    def factory():
+        raise TypeError("internal bug")
+
+    reg = plugins.Registry()
+    reg.add_plugin(_plugin("register_policies", "buggy", factory), "bp", "buggy-pkg", "2.0")
+    with pytest.raises(plugins.PluginError, match=r"policy 'buggy' \(buggy-pkg 2.0\).*TypeError"):
+        reg.create("policy", "buggy")
 
 
 def test_downstream_plugin_installs_lists_and_runs(tmp_path):

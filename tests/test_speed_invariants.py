@@ -38,7 +38,7 @@ def fast_paths_at_every_size(monkeypatch):
 
 
 def scratch(state):
-    """arrival, range_margin and feasible of every robot straight from the rules (SPEC 1)."""
+    """arrival, range_margin and feasible of every robot from the rules (docs/problem.md, 1.3)."""
     sc = state.scenario
     node = state.robot_node
     travel = state.dist / sc.speed

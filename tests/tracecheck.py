@@ -1,5 +1,6 @@
 """An independent referee for traces: replays a ``mrta-trace/1`` object and checks every rule of
-SPEC section 1 from the records alone (it shares no code with the simulator but the distances)."""
+docs/problem.md, section 1 from the records alone (it shares no code with the simulator but the
+distances)."""
 
 from __future__ import annotations
 

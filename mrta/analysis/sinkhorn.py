@@ -198,10 +198,9 @@ def analyze(
 ) -> list[CheckpointDivergence]:
     """Average divergence between each checkpoint's weights and the expert's over the same
     ``n_states`` states (one pass over the states, every checkpoint at each)."""
-    from tqdm import tqdm
-
     from mrta import plugins
     from mrta.allocator import Allocator
+    from mrta.progress import progress as progress_report
 
     expert = Allocator("bigmrta")
     models = [plugins.create("incentive", incentive, checkpoint=str(p)) for p in checkpoints]
@@ -209,7 +208,7 @@ def analyze(
     for model in models:
         model.reset(None, rng)
     values: list[list[float]] = [[] for _ in models]
-    for state in tqdm(
+    for state in progress_report(
         expert_states(n_states, n_tasks, n_robots, seed),
         total=n_states,
         desc="sinkhorn",

@@ -1,4 +1,4 @@
-"""The evaluation of the paper (SPEC section 3): ``mrta benchmark`` as a library.
+"""The evaluation of the paper (docs/evaluation.md): ``mrta benchmark`` as a library.
 
     >>> from mrta.bench import BenchmarkConfig, run_benchmark
     >>> result = run_benchmark(BenchmarkConfig(count=5, allocators=["bigmrta", "feasrnd"]))

@@ -1,4 +1,4 @@
-"""``run_benchmark``: the paper's evaluation (SPEC section 3) for a set of allocators.
+"""``run_benchmark``: the paper's evaluation (docs/evaluation.md) for a set of allocators.
 
 Steps: resolve the allocators (each is built once here to check it can be); load or write the
 scenario sets (:mod:`mrta.bench.grid`); play every scenario x allocator job not already in
@@ -27,8 +27,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from mrta import plugins
 from mrta.bench import plots as _plots
 from mrta.bench import report as _report
@@ -37,6 +35,7 @@ from mrta.bench.grid import PAPER_COUNT, PAPER_SIZES, Size, scenario_set
 from mrta.bench.results import read_rows, write_rows
 from mrta.bench.runner import BACKENDS, Job, build_allocator, default_workers, execute
 from mrta.files import atomic_write, write_json
+from mrta.progress import Progress, progress
 
 SUMMARY_FORMAT = "mrta-benchmark/1"
 #: The paper's methods, in its order: default allocators are listed in this order first.
@@ -240,13 +239,12 @@ def run_benchmark(
         write_rows(csv_path, [rows[k] for k in sorted(rows, key=position.__getitem__)])
 
     workers = config.workers or default_workers()
-    bar = tqdm(
+    bar: Progress[Any] = progress(
         total=len(jobs),
         initial=reused,
         unit="episode",
         desc="benchmark",
         disable=not config.progress,
-        dynamic_ncols=True,
         file=sys.stderr,
     )
     last_save = time.monotonic()

@@ -1,4 +1,4 @@
-"""The evaluation grid of the paper (SPEC section 3): sizes, scenario sets and episode seeds.
+"""The paper's evaluation grid (docs/evaluation.md): sizes, scenario sets and episode seeds.
 
 A size is N_T = 50 s_t tasks and N_R = 6 s_t s_r robots, s_t in {1, 2, 5, 10}, s_r in {1, 2}.
 Its test set is a folder of scenario files written once and reused, so that every allocator (and

@@ -25,7 +25,7 @@ PAPER_LABELS = {
     "feasrnd": "Feas-Rnd",
 }
 
-#: The paper's Table I (SPEC section 3): (N_T, N_R) -> allocator -> (total s per episode,
+#: The paper's Table I (docs/evaluation.md): (N_T, N_R) -> allocator -> (total s per episode,
 #: s per decision), on a Xeon CPU.
 PAPER_TABLE_I: dict[tuple[int, int], dict[str, tuple[float, float]]] = {
     (50, 6): {

@@ -56,7 +56,7 @@ def probability(text: str) -> float:
 
 
 def add_generator_options(parser: argparse.ArgumentParser) -> None:
-    """Options of ``generate_scenario`` (SPEC section 1 defaults)."""
+    """Options of ``generate_scenario`` (defaults: docs/problem.md, section 1.1)."""
     g = parser.add_argument_group("scenario generator")
     g.add_argument("--tasks", type=positive_int, default=50, help="N_T (default 50)")
     g.add_argument("--robots", type=positive_int, default=6, help="N_R (default 6)")

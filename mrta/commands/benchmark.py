@@ -1,4 +1,4 @@
-"""``mrta benchmark``: the paper's evaluation (SPEC section 3) for the installed allocators."""
+"""``mrta benchmark``: the paper's evaluation (docs/evaluation.md) for the installed allocators."""
 
 from __future__ import annotations
 

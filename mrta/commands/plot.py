@@ -44,10 +44,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from mrta.episode_plot import animate_routes, plot_routes
+    from mrta.files import check_writable
     from mrta.simulate import load_trace
 
-    trace = load_trace(args.trace)
     out = args.out or args.trace.with_suffix(".png")
+    source = args.trace.resolve()
+    for option, path in (("--out", out), ("--animate", args.animate)):
+        if path is None:
+            continue
+        if check_writable(path) == source:  # fail now, not after drawing
+            raise ValueError(f"{option} {path}: is the trace being plotted; choose another file")
+    trace = load_trace(args.trace)
     plot_routes(trace, out)
     print(f"wrote {out}")
     if args.animate is not None:

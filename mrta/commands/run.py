@@ -8,6 +8,7 @@ from pathlib import Path
 
 from mrta.allocator import Allocator
 from mrta.commands._options import add_generator_options, generator_kwargs
+from mrta.files import check_writable
 from mrta.scenario import Scenario, generate_scenario
 
 
@@ -29,6 +30,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.trace is not None:
+        check_writable(args.trace)  # fail now, not after the episode
     if args.scenario is not None:
         scenario = Scenario.load(args.scenario)
     else:

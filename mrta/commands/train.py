@@ -4,7 +4,7 @@
     mrta train --resume runs/bigcam --steps 40000
     mrta run --allocator bigcam --checkpoint runs/bigcam/model.pt
 
-Defaults are the paper's (SPEC section 3): 5M steps, a rollout buffer of 50 000 steps and a
+Defaults are the paper's (docs/evaluation.md): 5M steps, a rollout buffer of 50 000 steps and a
 minibatch of 10 000; see docs/learned.md.
 """
 

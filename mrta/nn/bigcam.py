@@ -1,4 +1,4 @@
-"""BiG-CAM: the learned bigraph incentive (SPEC section 2; Paul, Maurer & Chowdhury).
+"""BiG-CAM: the learned bigraph incentive (docs/problem.md, 2.4; Paul, Maurer & Chowdhury).
 
     tasks  --GCAPS (Task Graph Encoder)-->  F^T (T x h)
     robots --GCAPS (Robot Graph Encoder)--> F^R (R x h)

@@ -1,4 +1,4 @@
-"""CapAM: the capsule-attention policy network (SPEC section 2; Paul et al., ICRA 2022).
+"""CapAM: the capsule-attention policy network (docs/problem.md, 2.3; Paul et al., ICRA 2022).
 
     tasks --GCAPS--> F^T (T x h)        depot: a learned key e_0
     deciding robot: e_d = W_r delta_d;  peers: MHA(e_d over every robot's W_r delta_r)

@@ -4,9 +4,10 @@ Both paths produce the same :class:`ModelInputs` (bit for bit on the same state)
 trained on the Gymnasium observations (:mod:`mrta.env`, plus the ``depot`` key that
 :class:`mrta.rl.envs.TrainingEnv` adds) sees exactly the same numbers in a plugin.
 
-Node features are those of :mod:`mrta.features` (SPEC section 1) with locations taken relative
-to the depot (the env's observation has no depot node: the distance home, which bounds every
-trip, becomes a plain function of a node's own features, and the model is translation-invariant).
+Node features are those of :mod:`mrta.features` (docs/problem.md, section 1.7) with locations
+taken relative to the depot (the env's observation has no depot node: the distance home, which
+bounds every trip, becomes a plain function of a node's own features, and the model is
+translation-invariant).
 
 Dead tasks, those whose demand is fully reserved or whose deadline has passed (and that no robot
 can still serve), are masked like padding: no decision can serve them or be helped by them, and

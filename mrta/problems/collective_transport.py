@@ -1,4 +1,4 @@
-"""MRTA Collective Transport (MRTA-CT): the rules, in one place (SPEC section 1).
+"""MRTA Collective Transport (MRTA-CT): the rules, in one place (docs/problem.md, section 1).
 
 An event-driven simulator over arrays. Nodes are numbered as actions: 0 is the depot and
 ``i`` (1..N_T) is task ``i - 1`` of the scenario. Distances are computed once per scenario.
@@ -129,11 +129,6 @@ class State:
         return self.scenario.depot
 
     @property
-    def done(self) -> bool:
-        """True once every robot has retired."""
-        return bool(self._retired.all())
-
-    @property
     def version(self) -> int:
         """The change counter: grows whenever a row or column of the per-edge arrays changes."""
         return self._version
@@ -176,8 +171,8 @@ class State:
         row &= self._unreserved > 0
 
 
-class CollectiveTransport(Problem):
-    """The ``collective-transport`` Problem: MRTA-CT exactly as SPEC section 1 states it."""
+class CollectiveTransport(Problem[State]):
+    """The ``collective-transport`` Problem: MRTA-CT exactly as docs/problem.md, section 1 says."""
 
     name = "collective-transport"
 
@@ -225,17 +220,7 @@ class CollectiveTransport(Problem):
         """
         if robot != state.robot:
             raise ValueError(f"robot {robot}: it is robot {state.robot}'s turn to decide")
-        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
-            raise ValueError(
-                f"robot {robot} at t={state.time:.3f} s: action {action!r} must "
-                "be an int (0 = depot, 1..N_T = task)"
-            )
-        action = int(action)
-        if not 0 <= action <= state.n_tasks:
-            raise ValueError(
-                f"robot {robot} at t={state.time:.3f} s: action {action} is not "
-                f"0 (depot) or a task 1..{state.n_tasks}"
-            )
+        action = self.check_action(state, robot, action)
         t = state.time
         node = int(state._node[robot])
         reward = 0.0
@@ -255,11 +240,6 @@ class CollectiveTransport(Problem):
             state._payload[robot] = state.scenario.capacity
         else:
             task = action - 1
-            if not state._feasible[robot, task]:
-                raise ValueError(
-                    f"robot {robot} at t={t:.3f} s: task {action} is not feasible "
-                    f"({self.why_infeasible(state, robot, action)})"
-                )
             delivered = int(min(state._payload[robot], state._unreserved[task]))
             state._payload[robot] -= delivered
             state._unreserved[task] -= delivered
@@ -286,8 +266,7 @@ class CollectiveTransport(Problem):
         }
         return record, reward
 
-    @staticmethod
-    def why_infeasible(state: State, robot: int, action: int) -> str:
+    def why_infeasible(self, state: State, robot: int, action: int) -> str:
         """A human-readable reason why task ``action`` is infeasible for ``robot``."""
         task = action - 1
         if state._retired[robot]:

@@ -8,14 +8,23 @@ A checkpoint is one ``torch.save`` file holding only tensors and strings, read b
      "tensors": {name: tensor}, # "model.*" weights; "optimizer.*", "rng.*" when resumable
      "digest": "<sha256>"}      # over meta and every tensor: a changed byte is detected
 
-``meta`` holds ``model`` ("capam" / "bigcam"), ``arch`` (the network's hyperparameters),
-``training`` (steps, seed, options, versions, warm-start report) and, in checkpoints written
-during training, ``resume`` (counters, optimizer scalars, RNG and env states). Any problem
-(missing, truncated, corrupt, tampered, not a checkpoint, another model, weights that do not fit
-the architecture) is a ValueError that says which. Files are written atomically.
+``meta`` holds ``model`` (the name of a registered learned model, :mod:`mrta.rl.learned`),
+``arch`` (the network's hyperparameters), ``training`` (steps, seed, options, versions,
+warm-start report) and, in checkpoints written during training, ``resume`` (counters, optimizer
+scalars, RNG and env states). The network is built by the learned model registered under
+``model``. Any problem (missing, truncated, corrupt, not a checkpoint, a file holding Python
+objects, another model, hyperparameters out of range, weights that do not fit the architecture)
+is a ValueError that says which, in our words. Files are written atomically.
 
-Shipped models are package data: ``mrta_plugins/<model>/models/<name>.pt``; the plugins
-resolve ``checkpoint=None`` to the shipped ``default`` model.
+The digest detects corruption (a flipped bit, a truncated copy), not tampering: anyone who can
+edit the file can recompute it. What keeps a hostile file harmless is the loader: tensors and
+strings only (no code runs), and every size checked before anything is allocated (the
+network the hyperparameters describe must be the one the file's weights fill, checked on
+torch's meta device).
+
+Shipped models are package data: ``<package>/models/<name>.pt`` of the plugin's package
+(``mrta_plugins.<model>`` for the built-ins); the plugins resolve ``checkpoint=None`` to the
+shipped ``default`` model.
 """
 
 from __future__ import annotations
@@ -24,19 +33,24 @@ import hashlib
 import io
 import json
 import os
+import pickle
+import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
+from itertools import chain
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch import nn
 
-from mrta.files import atomic_write
+from mrta import plugins
+from mrta.files import atomic_write, read_bytes
+from mrta.rl.learned import learned_model
 
 FORMAT = "mrta-checkpoint/1"
-MODELS = ("capam", "bigcam")
-#: Largest checkpoint file read (bytes).
+#: Largest checkpoint file read (bytes); also the most a network built from one may hold.
 MAX_BYTES = 2 * 1024**3
 
 
@@ -45,7 +59,7 @@ class Checkpoint:
     """The content of a checkpoint file.
 
     Attributes:
-        model: "capam" or "bigcam".
+        model: the registered learned model's name ("capam", "bigcam", ...).
         arch: the network's constructor arguments.
         weights: the network's state_dict.
         training: training metadata (JSON-ready).
@@ -73,9 +87,16 @@ def _digest(meta: str, tensors: dict[str, torch.Tensor]) -> str:
 
 
 def save_checkpoint(path: str | os.PathLike[str], checkpoint: Checkpoint) -> Path:
-    """Write ``checkpoint`` to ``path`` atomically; returns the path."""
-    if checkpoint.model not in MODELS:
-        raise ValueError(f"model: {checkpoint.model!r} must be one of {', '.join(MODELS)}")
+    """Write ``checkpoint`` to ``path`` atomically; returns the path.
+
+    ``checkpoint.model`` must be a registered learned model (the loader builds its network).
+    """
+    if not isinstance(checkpoint.model, str) or not checkpoint.model:
+        raise ValueError(f"model: {checkpoint.model!r} must be a learned model's name")
+    try:
+        plugins.registry().get("learned", checkpoint.model)
+    except ValueError as exc:
+        raise ValueError(f"model: {exc}") from None
     tensors = {f"model.{k}": v.detach().cpu().clone() for k, v in checkpoint.weights.items()}
     for name, tensor in checkpoint.tensors.items():
         tensors[name] = tensor.detach().cpu().clone()
@@ -96,25 +117,48 @@ def save_checkpoint(path: str | os.PathLike[str], checkpoint: Checkpoint) -> Pat
     return atomic_write(path, lambda f: f.write(data), binary=True)
 
 
+def _refused(path: Path, exc: Exception) -> ValueError:
+    """Why torch could not read ``path``, in our words (never torch's advice to load unsafely)."""
+    text = str(exc)
+    if isinstance(exc, pickle.UnpicklingError) and "GLOBAL" in text:
+        found = re.search(r"GLOBAL ([\w.]{1,120})", text)
+        what = f" ({found.group(1)})" if found else ""
+        return ValueError(
+            f"checkpoint {path}: not a readable mrta checkpoint: refused because it holds a "
+            f"Python object{what} besides tensors, numbers and strings. An mrta checkpoint "
+            "never does, so this file was not written by mrta or was altered; nothing in it "
+            "was run. Use a checkpoint written by `mrta train`."
+        )
+    if isinstance(exc, (EOFError, RuntimeError, pickle.UnpicklingError)):
+        return ValueError(
+            f"checkpoint {path}: not a readable mrta checkpoint: truncated, corrupt or not a "
+            f"torch file ({type(exc).__name__}); nothing in it was run"
+        )
+    return ValueError(
+        f"checkpoint {path}: not a readable mrta checkpoint ({type(exc).__name__}); nothing in "
+        "it was run"
+    )
+
+
 def load_checkpoint(path: str | os.PathLike[str], model: str | None = None) -> Checkpoint:
-    """Read and verify a checkpoint (``model``: the model it must hold, if given)."""
+    """Read and verify a checkpoint (``model``: the model it must hold, if given).
+
+    At most :data:`MAX_BYTES` are read, and only from a regular file; the file is unpickled
+    with ``torch.load(weights_only=True)``, which rebuilds tensors, numbers and strings and
+    refuses anything else, so no code in a file ever runs.
+    """
     path = Path(path)
-    try:
-        size = path.stat().st_size
-    except OSError as exc:
-        raise ValueError(f"checkpoint {path}: cannot read ({exc.strerror})") from None
     if path.is_dir():
         raise ValueError(f"checkpoint {path}: is a folder, not a checkpoint file")
-    if size > MAX_BYTES:
-        raise ValueError(f"checkpoint {path}: {size} bytes is larger than the {MAX_BYTES} allowed")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        data = read_bytes(path, MAX_BYTES)
+    except ValueError as exc:
+        raise ValueError(f"checkpoint {exc}") from None
+    try:
+        payload = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except Exception as exc:
-        first = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else ""
-        raise ValueError(
-            f"checkpoint {path}: not a readable mrta checkpoint (truncated, "
-            f"corrupt or not a torch file: {type(exc).__name__}: {first})"
-        ) from None
+        raise _refused(path, exc) from None
+    del data
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
         raise ValueError(f"checkpoint {path}: format {found!r} is not {FORMAT!r}")
@@ -128,8 +172,8 @@ def load_checkpoint(path: str | os.PathLike[str], model: str | None = None) -> C
         raise ValueError(f"checkpoint {path}: malformed (meta, tensors or digest missing)")
     if _digest(meta_text, tensors) != digest:
         raise ValueError(
-            f"checkpoint {path}: digest mismatch: the file was modified or "
-            "corrupted after it was written"
+            f"checkpoint {path}: digest mismatch: the file was corrupted (or edited) after it "
+            "was written"
         )
     try:
         meta = json.loads(meta_text)
@@ -137,8 +181,10 @@ def load_checkpoint(path: str | os.PathLike[str], model: str | None = None) -> C
         training, resume = meta.get("training") or {}, meta.get("resume")
     except (ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"checkpoint {path}: malformed metadata ({exc})") from None
-    if name not in MODELS or not isinstance(arch, dict):
-        raise ValueError(f"checkpoint {path}: model {name!r} is not one of {', '.join(MODELS)}")
+    if not isinstance(name, str) or not name or not isinstance(arch, dict):
+        raise ValueError(f"checkpoint {path}: model {name!r} or its architecture is malformed")
+    if not isinstance(training, dict) or not (resume is None or isinstance(resume, dict)):
+        raise ValueError(f"checkpoint {path}: malformed metadata (training or resume)")
     if model is not None and name != model:
         raise ValueError(f"checkpoint {path}: holds a {name!r} model, not {model!r} (incompatible)")
     weights = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
@@ -146,66 +192,101 @@ def load_checkpoint(path: str | os.PathLike[str], model: str | None = None) -> C
     return Checkpoint(name, arch, weights, training, resume, rest)
 
 
-def network_class(model: str) -> type[nn.Module]:
-    """The network class of ``model``."""
-    if model == "capam":
-        from mrta.nn.capam import CapAMNet
+def check_weights_fit(
+    network: Callable[..., nn.Module],
+    arch: dict[str, Any],
+    weights: dict[str, torch.Tensor],
+    source: str = "checkpoint",
+    model: str = "",
+) -> None:
+    """ValueError unless ``network(**arch)`` is exactly the network ``weights`` fill.
 
-        return CapAMNet
-    if model == "bigcam":
-        from mrta.nn.bigcam import BiGCAMNet
-
-        return BiGCAMNet
-    raise ValueError(f"model: {model!r} must be one of {', '.join(MODELS)}")
-
-
-def build_network(checkpoint: Checkpoint, source: str = "checkpoint") -> nn.Module:
-    """The network of ``checkpoint`` with its weights loaded (eval mode)."""
-    cls = network_class(checkpoint.model)
+    The network is built on torch's meta device (shapes only, no memory), so hyperparameters
+    read from a file that describe a huge network are refused before anything is allocated:
+    the real network then holds no more than the weights already read (at most
+    :data:`MAX_BYTES`).
+    """
+    what = model or getattr(network, "__name__", "the")
     try:
-        net = cls(**checkpoint.arch)
+        with torch.device("meta"):
+            skeleton = network(**arch)
     except TypeError as exc:
         raise ValueError(
-            f"{source}: architecture {checkpoint.arch} does not fit "
-            f"{cls.__name__} ({exc}): incompatible"
+            f"{source}: architecture {arch} does not fit "
+            f"{getattr(network, '__name__', 'the network')} ({exc}): incompatible"
         ) from None
-    expected = net.state_dict()
-    missing = sorted(set(expected) - set(checkpoint.weights))
-    unexpected = sorted(set(checkpoint.weights) - set(expected))
+    size = sum(
+        t.numel() * t.element_size() for t in chain(skeleton.parameters(), skeleton.buffers())
+    )
+    if size > MAX_BYTES:
+        raise ValueError(
+            f"{source}: architecture {arch} describes a {what} network of {size / 2**30:.1f} "
+            f"GiB, more than the {MAX_BYTES / 2**30:.0f} GiB allowed: refused before allocating"
+        )
+    expected = skeleton.state_dict()
+    missing = sorted(set(expected) - set(weights))
+    unexpected = sorted(set(weights) - set(expected))
     if missing or unexpected:
         raise ValueError(
-            f"{source}: weights do not fit the {checkpoint.model} architecture "
+            f"{source}: weights do not fit the {what} architecture "
             f"(missing {missing[:3]}, unexpected {unexpected[:3]}): incompatible"
         )
-    for key, tensor in checkpoint.weights.items():
+    for key, tensor in weights.items():
         if tensor.shape != expected[key].shape or tensor.dtype != expected[key].dtype:
             raise ValueError(
                 f"{source}: weight {key} has shape {tuple(tensor.shape)} "
                 f"{tensor.dtype}, the architecture needs "
                 f"{tuple(expected[key].shape)} {expected[key].dtype}: incompatible"
             )
+
+
+def build_network(
+    checkpoint: Checkpoint,
+    source: str = "checkpoint",
+    network: Callable[..., nn.Module] | None = None,
+) -> nn.Module:
+    """The network of ``checkpoint`` with its weights loaded (eval mode).
+
+    ``network`` builds it (``network(**arch)``); by default the ``network`` of the learned
+    model registered as ``checkpoint.model``. Sizes are checked first (:func:`check_weights_fit`).
+    """
+    if network is None:
+        network = learned_model(checkpoint.model).network
+    check_weights_fit(network, checkpoint.arch, checkpoint.weights, source, checkpoint.model)
+    for key, tensor in checkpoint.weights.items():
         if not torch.isfinite(tensor).all():
             raise ValueError(f"{source}: weight {key} is not finite")
+    net = network(**checkpoint.arch)
     net.load_state_dict(checkpoint.weights)
     return net.eval()
 
 
-def load_network(path: str | os.PathLike[str], model: str) -> tuple[nn.Module, Checkpoint]:
-    """Read a checkpoint of ``model`` and build its network."""
+def load_network(
+    path: str | os.PathLike[str],
+    model: str,
+    network: Callable[..., nn.Module] | None = None,
+) -> tuple[nn.Module, Checkpoint]:
+    """Read a checkpoint of ``model`` and build its network (``network``: as
+    :func:`build_network`; a plugin passes its own class and needs no stable-baselines3)."""
     checkpoint = load_checkpoint(path, model)
-    return build_network(checkpoint, f"checkpoint {path}"), checkpoint
+    return build_network(checkpoint, f"checkpoint {path}", network), checkpoint
 
 
-def model_checkpoint(net: nn.Module, training: dict[str, Any] | None = None) -> Checkpoint:
-    """A model-only checkpoint of a network (CapAMNet or BiGCAMNet)."""
-    return Checkpoint(net.kind, dict(net.arch), net.state_dict(), dict(training or {}))
+def model_checkpoint(
+    net: nn.Module, training: dict[str, Any] | None = None, model: str | None = None
+) -> Checkpoint:
+    """A model-only checkpoint of a network (``model``: its learned model's name, default the
+    network's ``kind`` attribute)."""
+    name = model if model is not None else getattr(net, "kind", "")
+    return Checkpoint(name, dict(net.arch), net.state_dict(), dict(training or {}))
 
 
 # ---- shipped models -----------------------------------------------------------------------
-def shipped_models(model: str) -> dict[str, Path]:
-    """The models shipped with the ``mrta_plugins.<model>`` package, by name."""
+def shipped_models(model: str, package: str | None = None) -> dict[str, Path]:
+    """The models shipped in ``package``'s ``models/`` folder (default: the built-in
+    ``mrta_plugins.<model>``), by name."""
     try:
-        folder = resources.files(f"mrta_plugins.{model}") / "models"
+        folder = resources.files(package or f"mrta_plugins.{model}") / "models"
     except ModuleNotFoundError:
         return {}
     if not folder.is_dir():
@@ -217,14 +298,16 @@ def shipped_models(model: str) -> dict[str, Path]:
     }
 
 
-def resolve_checkpoint(model: str, checkpoint: str | os.PathLike[str] | None) -> Path:
+def resolve_checkpoint(
+    model: str, checkpoint: str | os.PathLike[str] | None, package: str | None = None
+) -> Path:
     """The file behind a plugin's ``checkpoint=`` option.
 
     None means the shipped model ``default``; an existing file is used as is; a folder means
     its ``model.pt`` (the final model of ``mrta train --out FOLDER``); any other plain name is
-    a shipped model.
+    a shipped model (of ``package``, as :func:`shipped_models`).
     """
-    shipped = shipped_models(model)
+    shipped = shipped_models(model, package)
     how = (
         f"train one with `mrta train {model} --out runs/{model}` and pass "
         f"checkpoint='runs/{model}/model.pt' (mrta run --allocator {model} --checkpoint "
@@ -235,7 +318,7 @@ def resolve_checkpoint(model: str, checkpoint: str | os.PathLike[str] | None) ->
             return shipped["default"]
         raise ValueError(
             f"{model}: no trained model is shipped with this installation "
-            f"(mrta_plugins/{model}/models/default.pt is missing); {how}"
+            f"({package or f'mrta_plugins.{model}'}: models/default.pt is missing); {how}"
         )
     path = Path(checkpoint)
     if path.is_file():

@@ -4,22 +4,23 @@
 matched by the hungarian matcher) on generated scenarios and records, at every decision that
 has a choice, the training env's observation, the expert's action, its weight matrix
 (``Allocator("bigmrta").weights(state)``) and the return that followed (the completion still to
-come). :func:`warm_start` then fits, on the first episodes (the last ones are held out):
+come). :func:`warm_start` then fits, on the first episodes (the last ones are held out), the
+learned model's own imitation loss (``LearnedModel.imitation``, on an :class:`ExpertBatch`) and
+the value head on the expert's returns (PPO's critic starts calibrated). The building blocks
+of those losses are here:
 
-* CapAM: the expert's choices (cross-entropy, i.e. behaviour cloning);
-* BiG-CAM: the expert's weights and its matching: the log of the deterministic weight the
-  matcher will see (the LogNormal mean ``mu + sigma^2 / 2``) regressed on
-  ``log max(w_expert, floor)`` over the feasible edges, plus a structured hinge loss that makes
-  the expert's matching win under the learned weights (:func:`matching_hinge`: the regression
-  alone is ~3 % accurate yet flips many close decisions), and ``log sigma`` pulled towards
-  ``log std_target`` so PPO starts from the expert with a set amount of exploration;
-* both: the value head on the expert's returns (PPO's critic starts calibrated).
+* :func:`decision_loss`: cross-entropy on the expert's choices (behaviour cloning; CapAM's);
+* :func:`expert_log_weights`: ``log max(w_expert, WEIGHT_FLOOR)``, the regression target of a
+  model that outputs weights (BiG-CAM's, with its ``std_target``);
+* :func:`matching_hinge`: a structured hinge loss that makes the expert's matching win under
+  the learned weights (a regression alone is ~3 % accurate yet flips many close decisions).
 
-The report gives the agreement with the expert's decisions on the held-out states (CapAM: the
-argmax action; BiG-CAM: the deciding robot's match under the learned mean weights, through the
-same hungarian matcher): ``agreement`` counts an action that is one of the expert's optimal
-choices (robots alike make ties common, see :func:`expert_optimal`), ``agreement_exact`` the
-expert's own action, ``agreement_random`` the agreement of a uniformly random feasible task.
+The report gives the agreement with the expert's decisions on the held-out states (``"task"``
+models: the argmax of ``LearnedModel.greedy``; ``"bigraph"`` models: the deciding robot's match
+under its weights, through the same hungarian matcher): ``agreement`` counts an action that is
+one of the expert's optimal choices (robots alike make ties common, see
+:func:`expert_optimal`), ``agreement_exact`` the expert's own action, ``agreement_random`` the
+agreement of a uniformly random feasible task.
 """
 
 from __future__ import annotations
@@ -34,10 +35,10 @@ from torch import nn
 
 from mrta import plugins
 from mrta.allocator import Allocator
-from mrta.interfaces import DEPOT
-from mrta.nn import bigcam as bigcam_net
+from mrta.interfaces import DEPOT, Matcher
 from mrta.nn.inputs import ModelInputs, from_observation
 from mrta.rl.envs import TrainingEnv
+from mrta.rl.learned import LearnedModel, learned_model
 
 #: Expert weights below this are regressed as this (log 0 is -inf), weight units.
 WEIGHT_FLOOR = 1e-2
@@ -72,6 +73,51 @@ class ExpertData:
         return from_observation(
             {k: torch.from_numpy(np.asarray(v[index])) for k, v in self.observations.items()}
         )
+
+
+@dataclass
+class ExpertBatch:
+    """A minibatch of expert states: what a learned model's warm-start loss fits.
+
+    Attributes:
+        inputs: the states as model inputs (B = the minibatch).
+        data: all the expert's states; ``index`` the minibatch's rows of it.
+        matcher: the registered hungarian matcher (for structured losses).
+        std_target: the log-space std a stochastic-weight model should start PPO with.
+        hinge: the margin of :func:`matching_hinge`, weight units (0: no hinge).
+    """
+
+    inputs: ModelInputs
+    data: ExpertData
+    index: np.ndarray
+    matcher: Matcher
+    std_target: float = 0.25
+    hinge: float = 0.0
+
+    @property
+    def actions(self) -> torch.Tensor:
+        """(B,) int64: the expert's actions."""
+        return torch.from_numpy(self.data.actions[self.index])
+
+    @property
+    def weights(self) -> torch.Tensor:
+        """(B, R, T) float32: the expert's weights."""
+        return torch.from_numpy(self.data.weights[self.index])
+
+    @property
+    def returns(self) -> torch.Tensor:
+        """(B,) float32: the reward still to come after each state."""
+        return torch.from_numpy(self.data.returns[self.index])
+
+
+def decision_loss(logp: torch.Tensor, batch: ExpertBatch) -> torch.Tensor:
+    """Cross-entropy of the expert's actions under (B, 1 + N_T) log-probabilities."""
+    return -logp.gather(-1, batch.actions.unsqueeze(-1)).mean()
+
+
+def expert_log_weights(batch: ExpertBatch) -> torch.Tensor:
+    """(B, R, T) ``log max(w_expert, WEIGHT_FLOOR)``: a regression target for weights."""
+    return torch.log(batch.weights.clamp_min(WEIGHT_FLOOR))
 
 
 def collect_expert_states(
@@ -146,57 +192,28 @@ def matching_hinge(
     return total / max(len(index), 1)
 
 
-def _losses(
-    net: nn.Module,
-    x: ModelInputs,
-    data: ExpertData,
-    index: np.ndarray,
-    std_target: float,
-    hinge: float = 0.0,
-    matcher: Any = None,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """(imitation loss, value loss) of a batch."""
-    returns = torch.from_numpy(data.returns[index])
-    if net.kind == "capam":
-        logp, value = net(x)
-        target = torch.from_numpy(data.actions[index])
-        imitation = -logp.gather(-1, target.unsqueeze(-1)).mean()
-    else:
-        mu, sigma, value = net(x)
-        edges = bigcam_net.edge_mask(x)
-        target = torch.log(torch.from_numpy(data.weights[index]).clamp_min(WEIGHT_FLOOR))
-        fitted = bigcam_net.greedy_log_weights(mu, sigma, "mean")
-        m = edges.float()
-        count = m.sum().clamp_min(1.0)
-        imitation = (((fitted - target) ** 2) * m).sum() / count
-        imitation = imitation + (((torch.log(sigma) - np.log(std_target)) ** 2) * m).sum() / count
-        if hinge > 0:
-            imitation = imitation + matching_hinge(
-                torch.exp(fitted) * m, data, index, matcher, hinge
-            )
-    return imitation, ((value - returns) ** 2).mean()
-
-
 @torch.no_grad()
-def predicted_actions(net: nn.Module, data: ExpertData, batch: int = 256) -> np.ndarray:
+def predicted_actions(
+    net: nn.Module, data: ExpertData, model: LearnedModel, batch: int = 256
+) -> np.ndarray:
     """The network's deterministic action on every state of ``data``.
 
-    CapAM: the most probable action; BiG-CAM: the deciding robot's match under the mean
-    weights by the registered hungarian matcher (the depot when unmatched).
+    ``"task"`` models: the argmax of ``model.greedy``; ``"bigraph"`` models: the deciding
+    robot's match under ``model.greedy``'s weights by the registered hungarian matcher (the
+    depot when unmatched).
     """
+    if model.greedy is None:
+        raise ValueError(f"model {model.name!r}: its LearnedModel gives no greedy output")
     net.eval()
-    matcher = plugins.create("matcher", "hungarian") if net.kind == "bigcam" else None
+    matcher = plugins.create("matcher", "hungarian") if model.action == "bigraph" else None
     out = np.empty(len(data), np.int64)
     for start in range(0, len(data), batch):
         index = np.arange(start, min(len(data), start + batch))
         x = data.inputs(index)
-        if net.kind == "capam":
-            logp, _ = net(x)
-            out[index] = logp.argmax(-1).numpy()
+        if matcher is None:
+            out[index] = model.greedy(net, x).argmax(-1).numpy()
             continue
-        mu, sigma, _ = net(x)
-        w = torch.exp(bigcam_net.greedy_log_weights(mu, sigma, "mean"))
-        w = (w * bigcam_net.edge_mask(x)).double().numpy()
+        w = model.greedy(net, x).double().numpy()
         for j, k in enumerate(index):
             task = int(matcher.match(w[j])[int(x.robot[j])])
             out[k] = DEPOT if task < 0 else task + 1
@@ -258,6 +275,7 @@ def warm_start(
     net: nn.Module,
     data: ExpertData,
     *,
+    model: str | LearnedModel,
     epochs: int = 20,
     lr: float = 1e-3,
     batch_size: int = 64,
@@ -271,16 +289,23 @@ def warm_start(
     """Fit ``net`` (in place) on the expert's states; returns the report (JSON-ready).
 
     Args:
-        net: a CapAMNet or BiGCAMNet.
+        net: the network of ``model``.
         data: from :func:`collect_expert_states`.
+        model: the learned model (or its registered name): its ``imitation`` loss is fitted.
         epochs, lr, batch_size: the Adam fit.
         holdout: fraction of the episodes held out for the agreement (the last ones).
-        std_target: BiG-CAM's sigma after the warm start (log-space std of the weights).
-        hinge: BiG-CAM's margin of :func:`matching_hinge` (weight units; 0: regression only).
+        std_target: the sigma a stochastic-weight model starts PPO with (log-space std of the
+            weights; :attr:`ExpertBatch.std_target`).
+        hinge: the margin of :func:`matching_hinge` (weight units; 0: regression only).
         value_coef: weight of the value loss.
         seed: seeds the minibatch order.
         log: callable(str) for one line per epoch (None: quiet).
     """
+    learned = learned_model(model) if isinstance(model, str) else model
+    if learned.imitation is None:
+        raise ValueError(
+            f"model {learned.name!r} has no warm start (its LearnedModel gives no imitation loss)"
+        )
     start_time = time.perf_counter()
     episodes = np.unique(data.episode)
     n_held = max(1, round(holdout * episodes.size))
@@ -298,9 +323,9 @@ def warm_start(
         total, count = 0.0, 0
         for s in range(0, order.size, batch_size):
             index = order[s : s + batch_size]
-            imitation, value = _losses(
-                net, data.inputs(index), data, index, std_target, hinge, matcher
-            )
+            batch = ExpertBatch(data.inputs(index), data, index, matcher, std_target, hinge)
+            imitation, values = learned.imitation(net, batch)
+            value = ((values - batch.returns) ** 2).mean()
             loss = imitation + value_coef * value
             optimizer.zero_grad()
             loss.backward()
@@ -312,7 +337,9 @@ def warm_start(
         if log is not None:
             log(f"warm start epoch {epoch + 1}/{epochs}: imitation loss {losses[-1]:.4f}")
     held_data = data.subset(held_index)
-    scores = agreement(predicted_actions(net, held_data), held_data)
+    scores: dict[str, float | None] = {"agreement": None, "exact": None, "random": None}
+    if learned.greedy is not None:
+        scores.update(agreement(predicted_actions(net, held_data, learned), held_data))
     net.eval()
     return {
         "states": len(data),

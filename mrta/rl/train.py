@@ -49,7 +49,7 @@ from mrta.rl.envs import TrainingEnv
 from mrta.rl.policies import ACTION_KIND, POLICIES
 from mrta.rl.ppo import MicroBatchPPO
 
-#: The paper's checkpoint steps (SPEC section 3: Sinkhorn distances at these steps).
+#: The paper's checkpoint steps (Sinkhorn distances at these steps: docs/evaluation.md).
 MILESTONES = (50_000, 100_000, 500_000, 1_000_000, 2_000_000, 3_000_000, 5_000_000)
 CURVE_FIELDS = (
     "timesteps",
@@ -74,7 +74,7 @@ CHECKPOINT_NAME = "step-{:010d}.pt"
 
 @dataclass
 class TrainConfig:
-    """Every option of a training run (defaults: the paper's settings, SPEC section 3).
+    """Every option of a training run (defaults: the paper's settings, docs/evaluation.md).
 
     ``n_steps`` is the rollout buffer (env steps per PPO update, all envs together, the
     paper's 50 000); ``batch_size`` the PPO minibatch (10 000); ``micro_batch`` the states per
@@ -380,14 +380,13 @@ class TrainingMonitor(BaseCallback):
             self._lengths[:] = self._resume_lengths
         self._last_boundary = self.model.num_timesteps
         if self.progress:
-            from tqdm import tqdm
+            from mrta.progress import progress
 
-            self._bar = tqdm(
+            self._bar = progress(
                 total=self.config.steps,
                 initial=self.model.num_timesteps,
                 unit="step",
                 desc=f"train {self.config.model}",
-                dynamic_ncols=True,
                 file=sys.stderr,
                 mininterval=0.5,
             )

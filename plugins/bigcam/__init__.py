@@ -1,4 +1,4 @@
-"""BiG-CAM: the learned bigraph incentive (an IncentiveModel, SPEC section 2).
+"""BiG-CAM: the learned bigraph incentive (an IncentiveModel, docs/problem.md, section 2.4).
 
 ``Allocator("bigcam")`` loads the shipped model (``models/default.pt`` of this package) and
 matches its weights with the hungarian matcher; ``Allocator("bigcam", checkpoint=...)`` takes a

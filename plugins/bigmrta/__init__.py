@@ -1,4 +1,4 @@
-"""BiG-MRTA: the expert incentive of SPEC section 2, vectorised and incremental.
+"""BiG-MRTA: the expert incentive (docs/problem.md, section 2.1), vectorised and incremental.
 
     omega_ri = max(0, l_r) * exp(-t_i^r / alpha)  on feasible edges, else 0 (no edge)
     l_r = Delta_r - (d_ri + d_i0),  alpha = 550 s,
@@ -24,15 +24,15 @@ from typing import Any
 
 import numpy as np
 
-from mrta.hookspecs import hookimpl
-from mrta.interfaces import IncentiveModel
+from mrta.hookspecs import Register, hookimpl
+from mrta.interfaces import IncentiveModel, TransportState
 
 #: Bigraphs with fewer robot-task pairs are recomputed in full at every call (measured: at
 #: 100/24 a full recomputation is ~2 us per decision cheaper, at 250/30 ~12 us dearer).
 INCREMENTAL_MIN_PAIRS = 5000
 
 
-class ExpertIncentive(IncentiveModel):
+class ExpertIncentive(IncentiveModel[TransportState]):
     """The BiG-MRTA expert incentive.
 
     Args:
@@ -53,14 +53,14 @@ class ExpertIncentive(IncentiveModel):
         self._margin: np.ndarray | None = None
         self._view: np.ndarray | None = None  # the read-only view of _buf handed out
         # What the buffer holds: the weights of _state (weakly held) at _version, for _alpha.
-        self._state: weakref.ref[Any] | None = None
+        self._state: weakref.ref[TransportState] | None = None
         self._version = -1
         self._alpha = alpha
 
     def __repr__(self) -> str:
         return f"ExpertIncentive(alpha={self.alpha})"
 
-    def weights(self, state: Any) -> np.ndarray:
+    def weights(self, state: TransportState) -> np.ndarray:
         """(N_R, N_T) expert weights; 0 on infeasible edges (preallocated, incremental)."""
         shape = state.feasible.shape
         if self._buf is None or self._buf.shape != shape:
@@ -68,6 +68,7 @@ class ExpertIncentive(IncentiveModel):
             self._view = self._buf.view()
             self._view.flags.writeable = False
             self._state = None
+        assert self._view is not None
         if self._buf.size < INCREMENTAL_MIN_PAIRS:
             self._fill(state, slice(None))
             return self._view
@@ -95,8 +96,9 @@ class ExpertIncentive(IncentiveModel):
         self._version = -1 if version is None else version
         return self._view
 
-    def _fill(self, state: Any, rows: int | slice) -> None:
+    def _fill(self, state: TransportState, rows: int | slice) -> None:
         """Compute the weights of ``rows`` (one robot, or all) into the buffer."""
+        assert self._buf is not None and self._margin is not None
         out, margin = self._buf[rows], self._margin[rows]
         np.multiply(state.arrival[rows], -1.0 / self.alpha, out=out)
         np.exp(out, out=out)
@@ -106,5 +108,5 @@ class ExpertIncentive(IncentiveModel):
 
 
 @hookimpl
-def register_incentives(register: Any) -> None:
+def register_incentives(register: Register) -> None:
     register("bigmrta", ExpertIncentive)

@@ -1,4 +1,4 @@
-"""CapAM: the capsule-attention policy (a learned direct Policy, SPEC section 2).
+"""CapAM: the capsule-attention policy (a learned direct Policy, docs/problem.md, section 2.3).
 
 ``Allocator("capam")`` loads the shipped model (``models/default.pt`` of this package);
 ``Allocator("capam", checkpoint="runs/capam/model.pt")`` a trained one (a path, a run folder

@@ -6,11 +6,11 @@ from typing import Any
 
 import numpy as np
 
-from mrta.hookspecs import hookimpl
-from mrta.interfaces import DEPOT, Policy
+from mrta.hookspecs import Register, hookimpl
+from mrta.interfaces import DEPOT, DecisionState, Policy
 
 
-class FeasibleRandom(Policy):
+class FeasibleRandom(Policy[DecisionState]):
     """Uniformly random feasible task; seeded by the episode's generator (or ``seed``)."""
 
     name = "feasrnd"
@@ -24,7 +24,7 @@ class FeasibleRandom(Policy):
     def reset(self, scenario: Any, rng: np.random.Generator) -> None:
         self.rng = rng
 
-    def decide(self, state: Any, robot: int) -> int:
+    def decide(self, state: DecisionState, robot: int) -> int:
         tasks = np.flatnonzero(state.feasible[robot])
         if tasks.size == 0:
             return DEPOT
@@ -32,5 +32,5 @@ class FeasibleRandom(Policy):
 
 
 @hookimpl
-def register_policies(register: Any) -> None:
+def register_policies(register: Register) -> None:
     register("feasrnd", FeasibleRandom)

@@ -30,7 +30,8 @@ import networkx as nx
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from mrta.hookspecs import hookimpl
+from mrta.bigraph import edge_lines
+from mrta.hookspecs import Register, hookimpl
 from mrta.interfaces import Matcher
 
 #: Bigraphs (as handed to the matcher) with at least this many robot-task pairs and at least
@@ -44,7 +45,7 @@ class ScipyMatcher(Matcher):
     """scipy ``linear_sum_assignment`` on the rows and columns that have an edge.
 
     Rectangular assignment always returns min(rows, cols) pairs, zero-weight ones included:
-    those are non-edges and are dropped (SPEC section 4).
+    those are non-edges and are dropped (docs/problem.md, section 2.1).
     """
 
     name = "scipy"
@@ -55,11 +56,9 @@ class ScipyMatcher(Matcher):
     def match(self, weights: np.ndarray) -> np.ndarray:
         weights = _checked(self.name, weights)
         assignment = np.full(weights.shape[0], -1, dtype=np.int64)
-        edges = weights > 0
-        rows = edges.any(axis=1).nonzero()[0]
+        rows, cols = edge_lines(weights > 0)
         if rows.size == 0:
             return assignment
-        cols = edges.any(axis=0).nonzero()[0]  # a column's edges are all in those rows
         if rows.size == weights.shape[0] and cols.size == weights.shape[1]:
             sub = weights  # every row and column has an edge: nothing to drop
         else:
@@ -246,7 +245,7 @@ class NetworkxMatcher(Matcher):
 
 
 @hookimpl
-def register_matchers(register: Any) -> None:
+def register_matchers(register: Register) -> None:
     register("hungarian", HungarianMatcher)
     register("scipy", ScipyMatcher)
     register("dynamic", DynamicMatcher)

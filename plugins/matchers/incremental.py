@@ -225,6 +225,7 @@ class IncrementalSolver:
         elif found[0].size or found[1].size:
             self._warm(weights, *found)
         n_r, n_t = weights.shape
+        assert self._w is not None
         out = self._col4row[:n_r].copy()
         out[out >= n_t] = -1  # matched to a padding column: unmatched
         idx = (out >= 0).nonzero()[0]
@@ -234,6 +235,7 @@ class IncrementalSolver:
     def _warm(self, weights: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> None:
         """Take the changed ``rows`` and ``cols`` of ``weights``, free them and re-augment."""
         w = self._w
+        assert w is not None
         if rows.size:
             w[rows] = weights[rows]
         if cols.size:

@@ -1,0 +1,146 @@
+"""What ``mrta train bigcam`` trains: the SB3 policy of BiG-CAM and its warm-start loss.
+
+* :class:`BiGCAMActorCritic`: the action is the bigraph's log-weight matrix (flattened); every
+  feasible edge's ``log W`` is drawn from N(mu, sigma^2), i.e. ``W ~ LogNormal(mu, sigma)``;
+  infeasible edges carry 0 and are ignored. The log-probability is the LogNormal log-density
+  summed over the feasible edges (:func:`mrta_plugins.bigcam.network.log_prob`), exact for
+  ``exploration="sample"``. ``exploration="epsilon"`` is the paper's epsilon-greedy (each edge
+  sampled with probability epsilon, else its mean): the action then has no density, and the
+  LogNormal density of the action taken is used as the paper's surrogate (biased).
+* :func:`imitation`: the warm start on BiG-MRTA's weights and matching (docs/learned.md).
+* :func:`learned_model`: the :class:`mrta.rl.learned.LearnedModel` the plugin registers.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from torch import nn
+
+from mrta.nn.inputs import ModelInputs, from_observation
+from mrta.rl.expert import ExpertBatch, expert_log_weights, matching_hinge
+from mrta.rl.learned import LearnedModel
+from mrta.rl.policies import NetworkPolicy
+from mrta_plugins.bigcam import network as bigcam_net
+from mrta_plugins.bigcam.network import BiGCAMNet
+
+EXPLORATION = ("sample", "epsilon")
+#: ``mrta train bigcam``'s default hyperparameters (the paper's).
+ARCH = {"hidden": 128, "layers": 2, "powers": 3, "hops": 2, "heads": 8}
+
+
+class BiGCAMActorCritic(NetworkPolicy):
+    """BiG-CAM: a LogNormal policy over the feasible bigraph weights.
+
+    Extra keyword arguments: ``exploration`` ("sample" or "epsilon"), ``epsilon`` (0.2),
+    ``greedy`` ("mean" or "median": the deterministic weights).
+    """
+
+    network_class = BiGCAMNet
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Any,
+        arch: dict[str, Any] | None = None,
+        exploration: str = "sample",
+        epsilon: float = 0.2,
+        greedy: str = "mean",
+        **kwargs: Any,
+    ) -> None:
+        if exploration not in EXPLORATION:
+            raise ValueError(
+                f"exploration: {exploration!r} must be one of {', '.join(EXPLORATION)}"
+            )
+        if not (isinstance(epsilon, (int, float)) and 0.0 <= epsilon <= 1.0):
+            raise ValueError(f"epsilon: {epsilon!r} must be a probability in [0, 1]")
+        bigcam_net.greedy_log_weights(torch.zeros(1), torch.ones(1), greedy)  # validates
+        self.exploration, self.epsilon, self.greedy = exploration, float(epsilon), greedy
+        self.max_robots, self.max_tasks = observation_space["bigraph_mask"].shape
+        super().__init__(observation_space, action_space, lr_schedule, arch=arch, **kwargs)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(exploration=self.exploration, epsilon=self.epsilon, greedy=self.greedy)
+        return data
+
+    def _evaluate(self, obs: Any) -> tuple[torch.Tensor, ...]:
+        x = from_observation(obs)
+        mu, sigma, value = self.net(x)
+        return mu, sigma, bigcam_net.edge_mask(x), value
+
+    def forward(
+        self, obs: Any, deterministic: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        mu, sigma, edges, value = self._evaluate(obs)
+        greedy = bigcam_net.greedy_log_weights(mu, sigma, self.greedy)
+        if deterministic:
+            z = greedy
+        else:
+            z = mu + sigma * torch.randn_like(mu)
+            if self.exploration == "epsilon":
+                z = torch.where(torch.rand_like(mu) < self.epsilon, z, greedy)
+        z = z.masked_fill(~edges, 0.0)
+        logp = bigcam_net.log_prob(z, mu, sigma, edges)
+        return z.flatten(1), value.unsqueeze(-1), logp
+
+    def evaluate_actions(
+        self, obs: Any, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        mu, sigma, edges, value = self._evaluate(obs)
+        z = actions.reshape(mu.shape)
+        return (
+            value.unsqueeze(-1),
+            bigcam_net.log_prob(z, mu, sigma, edges),
+            bigcam_net.entropy(sigma, edges),
+        )
+
+
+def imitation(net: nn.Module, batch: ExpertBatch) -> tuple[torch.Tensor, torch.Tensor]:
+    """(imitation loss, (B,) values) of a warm-start batch.
+
+    The log of the deterministic weight the matcher will see (the LogNormal mean
+    ``mu + sigma^2 / 2``) regressed on ``log max(w_expert, floor)`` over the feasible edges,
+    ``log sigma`` pulled towards ``log batch.std_target``, plus ``batch.hinge`` times
+    :func:`mrta.rl.expert.matching_hinge` (the expert's matching must win under the learned
+    weights).
+    """
+    x = batch.inputs
+    mu, sigma, value = net(x)
+    edges = bigcam_net.edge_mask(x)
+    target = expert_log_weights(batch)
+    fitted = bigcam_net.greedy_log_weights(mu, sigma, "mean")
+    m = edges.float()
+    count = m.sum().clamp_min(1.0)
+    loss = (((fitted - target) ** 2) * m).sum() / count
+    loss = loss + (((torch.log(sigma) - np.log(batch.std_target)) ** 2) * m).sum() / count
+    if batch.hinge > 0:
+        loss = loss + matching_hinge(
+            torch.exp(fitted) * m, batch.data, batch.index, batch.matcher, batch.hinge
+        )
+    return loss, value
+
+
+def greedy(net: nn.Module, x: ModelInputs) -> torch.Tensor:
+    """(B, R, T) the LogNormal mean weights on the edges, 0 elsewhere."""
+    mu, sigma, _ = net(x)
+    w = torch.exp(bigcam_net.greedy_log_weights(mu, sigma, "mean"))
+    return w * bigcam_net.edge_mask(x)
+
+
+def learned_model() -> LearnedModel:
+    """BiG-CAM as ``mrta train`` trains it."""
+    return LearnedModel(
+        network=BiGCAMNet,
+        policy=BiGCAMActorCritic,
+        action="bigraph",
+        imitation=imitation,
+        greedy=greedy,
+        arch=dict(ARCH),
+        policy_options=("exploration", "epsilon", "greedy"),
+        description="BiG-CAM: an incentive network giving the bigraph weights",
+    )

@@ -1,0 +1,116 @@
+"""CapAM: the capsule-attention policy network (docs/problem.md, 2.3; Paul et al., ICRA 2022).
+
+    tasks --GCAPS--> F^T (T x h)        depot: a learned key e_0
+    deciding robot: e_d = W_r delta_d;  peers: MHA(e_d over every robot's W_r delta_r)
+    context c = W_c [mean F^T, e_d, peers, t]
+    pointer: glimpse of c over [e_0; F^T] (8 heads, masked to the feasible actions), then
+    logits u_j = C tanh(<W_q g, W_k k_j> / sqrt(h)), infeasible -> -inf, log-softmax
+    value V = MLP([mean F^T, c, t])
+
+Output: masked log-probabilities over the 1 + N_T actions (0 = depot, i = task i).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+from torch import nn
+
+from mrta.features import ROBOT_FEATURES, TASK_FEATURES
+from mrta.nn.attention import AttentionDecoder, DecoderKeys, MultiHeadAttention
+from mrta.nn.gcaps import GCAPSEncoder, masked_mean
+from mrta.nn.inputs import ModelInputs, robot_node_features, task_node_features
+from mrta.rl.learned import check_architecture
+
+#: The range of each integer hyperparameter: a sanity bound, checked before anything is
+#: allocated (loading a checkpoint also checks, on torch's meta device, that the network these
+#: describe is exactly the one the file's weights fill: mrta.rl.checkpoint.build_network).
+ARCH_LIMITS = {
+    "hidden": (1, 4096),
+    "layers": (1, 32),
+    "powers": (1, 8),
+    "hops": (0, 8),
+    "heads": (1, 64),
+}
+
+
+class CapAMTasks(NamedTuple):
+    """The cacheable task-side encoding of CapAM (depends only on the tasks and the depot)."""
+
+    pooled: torch.Tensor  # (B, h) mean of the live tasks' embeddings
+    keys: DecoderKeys  # pointer keys over [depot; tasks]
+
+
+class CapAMNet(nn.Module):
+    """The CapAM policy and value network.
+
+    Args:
+        hidden: embedding width h (paper: 128).
+        layers: GCAPS layers (2).
+        powers: GCAPS moments P (3).
+        hops: GCAPS Laplacian powers K (2).
+        heads: attention heads (8).
+        clip: tanh clipping C of the pointer logits (10, as Kool et al.).
+    """
+
+    kind = "capam"
+
+    def __init__(
+        self,
+        hidden: int = 128,
+        layers: int = 2,
+        powers: int = 3,
+        hops: int = 2,
+        heads: int = 8,
+        clip: float = 10.0,
+    ) -> None:
+        super().__init__()
+        self.arch = {
+            "hidden": hidden,
+            "layers": layers,
+            "powers": powers,
+            "hops": hops,
+            "heads": heads,
+            "clip": clip,
+        }
+        check_architecture("capam", self.arch, ARCH_LIMITS, {"clip": (0.0, 1e3)})
+        if hidden % heads:
+            raise ValueError(
+                f"capam architecture: hidden = {hidden} must be divisible by heads = {heads}"
+            )
+        self.clip = float(clip)
+        self.task_encoder = GCAPSEncoder(TASK_FEATURES, hidden, layers, powers, hops)
+        self.depot_key = nn.Parameter(torch.randn(hidden) / math.sqrt(hidden))
+        self.robot_embed = nn.Linear(ROBOT_FEATURES, hidden)
+        self.peers = MultiHeadAttention(hidden, heads)
+        self.context = nn.Linear(3 * hidden + 1, hidden)
+        self.decoder = AttentionDecoder(hidden, heads)
+        self.value_head = nn.Sequential(
+            nn.Linear(2 * hidden + 1, hidden), nn.Tanh(), nn.Linear(hidden, 1)
+        )
+
+    def encode_tasks(self, x: ModelInputs) -> CapAMTasks:
+        """The task graph encoding (cache it while the live tasks' features do not change)."""
+        emb = self.task_encoder(task_node_features(x), x.task_mask)
+        depot = self.depot_key.expand(emb.shape[0], 1, -1)
+        return CapAMTasks(
+            masked_mean(emb, x.task_mask), self.decoder.precompute(torch.cat([depot, emb], 1))
+        )
+
+    def forward_encoded(
+        self, x: ModelInputs, tasks: CapAMTasks
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, 1 + T) log-probabilities (-inf on infeasible actions) and (B,) values."""
+        robots = self.robot_embed(robot_node_features(x))  # (B, R, h)
+        decider = robots[torch.arange(robots.shape[0]), x.robot]  # (B, h)
+        peers = self.peers(decider.unsqueeze(1), robots, x.robot_mask).squeeze(1)
+        context = self.context(torch.cat([tasks.pooled, decider, peers, x.time], -1))
+        scores = self.decoder(context.unsqueeze(1), tasks.keys, x.action_mask).squeeze(1)
+        logits = (self.clip * torch.tanh(scores)).masked_fill(~x.action_mask, -math.inf)
+        value = self.value_head(torch.cat([tasks.pooled, context, x.time], -1)).squeeze(-1)
+        return torch.log_softmax(logits, -1), value
+
+    def forward(self, x: ModelInputs) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.forward_encoded(x, self.encode_tasks(x))
