@@ -48,15 +48,13 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 import numpy as np
 
 from mrta import Allocator, generate_scenario, plugins
-from mrta.bench.report import PAPER_TABLE_I
+from mrta.bench import paper as paper_figures
 from mrta.files import atomic_write
 from mrta.interfaces import DEPOT, Policy
 from mrta.simulate import run_episode
 
-#: The paper's computing times (docs/evaluation.md): (N_T, N_R) -> allocator -> (total per
-#: episode s, per decision s), on a Xeon CPU; one table for the whole project.
-PAPER = PAPER_TABLE_I
-PAPER_SIZES = tuple(PAPER)
+#: The paper's sizes (its Table I, :mod:`mrta.bench.paper`: the one copy of its figures).
+PAPER_SIZES = tuple(paper_figures.TABLE_I)
 EXTRA_SIZES = ((1000, 240), (2000, 480))
 #: Sizes above this many robot-task pairs play ``--large-scenarios`` episodes (long ones).
 LARGE_PAIRS = 500 * 120
@@ -96,7 +94,7 @@ class Row:
         t = self.all_times
         totals = [float(x.sum()) for x in self.times]
         base = self.allocator.split("+")[0]  # "bigmrta+scipy": the paper's bigmrta figures
-        paper = PAPER.get((self.n_tasks, self.n_robots), {}).get(base)
+        paper = paper_figures.table_i(self.n_tasks, self.n_robots, base)
         out = {
             "allocator": self.allocator,
             "n_tasks": self.n_tasks,
@@ -462,16 +460,18 @@ def write_plot(path: Path, stats: list[dict[str, Any]], note: str) -> None:
     """Log-log per-decision time (median, and mean dotted) against N_T x N_R; paper hollow.
 
     A matcher variant (``bigmrta+scipy``) shares its allocator's colour, with triangles and a
-    dashed line, and no second copy of the paper's figures.
+    dashed line, and no second copy of the paper's figures; allocators compared with the same
+    figures of the paper (``bigcam`` and ``bigcam-nearest``) share one paper line. The legend
+    sits right of the axes, clear of every line. Drawn on a ``matplotlib.figure.Figure``
+    (no pyplot, no backend switch).
     """
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(9, 5.5))
+    fig = Figure(figsize=(10, 5.5), layout="constrained")
+    ax = fig.subplots()
     names = sorted({s["allocator"] for s in stats})
     bases = sorted({n.split("+")[0] for n in names})
+    drawn_paper: set[str] = set()
     for name in names:
         base, variant = name.split("+")[0], "+" in name
         color = f"C{bases.index(base)}"
@@ -495,19 +495,28 @@ def write_plot(path: Path, stats: list[dict[str, Any]], note: str) -> None:
             alpha=0.7,
             label=f"{name} (mean)",
         )
-        paper = [
-            (x_, s["paper_decision_s"])
-            for x_, s in zip(x, rows, strict=False)
-            if np.isfinite(s["paper_decision_s"])
+        method = paper_figures.paper_method(base)
+        if variant or method is None or method in drawn_paper:
+            continue
+        sizes = sorted(paper_figures.TABLE_I, key=lambda size: size[0] * size[1])
+        theirs = [
+            (n_t * n_r, figures[1])
+            for n_t, n_r in sizes
+            if (figures := paper_figures.table_i(n_t, n_r, method)) is not None
+            and any(s["n_tasks"] == n_t and s["n_robots"] == n_r for s in rows)
         ]
-        if paper and not variant:
+        if theirs:
+            drawn_paper.add(method)
+            sharing = [n for n in names if "+" not in n and paper_figures.paper_method(n) == method]
             ax.plot(
-                *zip(*paper, strict=False),
+                *zip(*theirs, strict=True),
                 "s--",
                 color=color,
                 markerfacecolor="none",
                 alpha=0.6,
-                label=f"{name} (paper)",
+                label=f"paper's {method} (for {', '.join(sharing)})"
+                if len(sharing) > 1
+                else f"{name} (paper)",
             )
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -515,11 +524,9 @@ def write_plot(path: Path, stats: list[dict[str, Any]], note: str) -> None:
     ax.set_ylabel("time per decision (s)")
     ax.set_title(f"Per-decision time ({note})", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
-    fig.tight_layout()
+    fig.legend(fontsize=7, loc="outside right center")
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=120)
-    plt.close(fig)
     atomic_write(path, lambda f: f.write(buffer.getvalue()), binary=True)
 
 

@@ -26,9 +26,9 @@ import numpy as np
 import torch
 
 from mrta import Allocator, CollectiveTransport, generate_scenario
-from mrta.nn.bigcam import BiGCAMNet
-from mrta.nn.capam import CapAMNet
 from mrta_plugins.bigcam.incentive import BiGCAMIncentive
+from mrta_plugins.bigcam.network import BiGCAMNet
+from mrta_plugins.capam.network import CapAMNet
 from mrta_plugins.capam.policy import CapAMPolicy
 
 
@@ -58,9 +58,11 @@ def time_decisions(
         for model in models.values():
             model.reset(scenario, rng)
         state, n = problem.reset(scenario), 0
-        while (robot := problem.next_robot(state)) is not None and n < max_decisions:
+        for robot, has_choice in problem.decisions(state):
+            if n >= max_decisions:
+                break
             action = 0
-            if problem.has_choice(state, robot):
+            if has_choice:
                 n += 1
                 with torch.inference_mode():
                     for name, model in models.items():

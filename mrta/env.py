@@ -155,7 +155,7 @@ class CollectiveTransportEnv(gym.Env):
             if has_choice:
                 break
             reward += self.problem.step(state, robot, DEPOT)[1]
-        return reward
+        return reward + self.problem.collect_reward(state)
 
     def _info(self) -> dict[str, Any]:
         state = self._state()

@@ -21,22 +21,29 @@ ROBOT_FEATURES = 5
 
 
 def task_features(state: Any) -> np.ndarray:
-    """(N_T, 4) float32: x, y (km), deadline / TIME_SCALE, unreserved demand / DEMAND_SCALE."""
+    """(N_T, 4) float32: x, y (km), deadline / TIME_SCALE, unreserved demand / DEMAND_SCALE.
+
+    A task not released yet (docs/problem.md, section 3) is all zeros: nothing of it may be
+    seen, and with no demand and a passed deadline the networks mask it out.
+    """
     out = np.empty((state.n_tasks, TASK_FEATURES), dtype=np.float32)
     out[:, 0:2] = state.task_xy
     out[:, 2] = state.deadline / TIME_SCALE
     out[:, 3] = state.task_unreserved / DEMAND_SCALE
+    released = getattr(state, "task_released", None)
+    if released is not None and not released.all():
+        out[~released] = 0.0
     return out
 
 
 def robot_features(state: Any) -> np.ndarray:
-    """(N_R, 5) float32: destination x, y (km), range / range_max, payload / capacity,
-    next decision time / TIME_SCALE."""
+    """(N_R, 5) float32: destination x, y (km), range / its range_max, payload / its
+    capacity, next decision time / TIME_SCALE."""
     scenario = state.scenario
     out = np.empty((state.n_robots, ROBOT_FEATURES), dtype=np.float32)
     out[:, 0:2] = state.robot_xy
-    out[:, 2] = state.robot_range / scenario.range
-    out[:, 3] = state.robot_payload / scenario.capacity
+    out[:, 2] = state.robot_range / scenario.robot_range  # of each robot's own, so a mixed
+    out[:, 3] = state.robot_payload / scenario.robot_capacity  # fleet reads as fractions
     out[:, 4] = state.robot_next_time / TIME_SCALE
     return out
 

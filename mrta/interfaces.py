@@ -141,6 +141,14 @@ class Problem(ABC, Generic[PS]):
         Raises ValueError (from :meth:`check_action`) for an action the rules do not allow.
         """
 
+    def collect_reward(self, state: PS) -> float:
+        """Reward earned by events (not decisions) since the last call; 0 by default.
+
+        The simulator and the env add it after every step, so that an episode's return is
+        its objective even when an event takes back what a decision earned.
+        """
+        return 0.0
+
     def has_choice(self, state: PS, robot: int) -> bool:
         """False when ``robot`` has nothing to choose (the simulator then sends it to the depot)."""
         return bool(state.feasible[robot].any())

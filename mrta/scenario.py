@@ -8,6 +8,12 @@ The file format (``mrta-scenario/1``) is JSON::
     {"format": "mrta-scenario/1", "depot": [x, y],
      "tasks": {"x": [...], "y": [...], "demand": [...], "deadline": [...]},
      "robots": {"count": N, "capacity": C, "range": R, "speed": v}}
+
+``mrta-scenario/2`` is ``/1`` plus the optional variant fields (docs/problem.md, section 3):
+``robots.capacity``, ``robots.range``, ``robots.speed`` may be lists of N_R numbers (a mixed
+fleet), ``tasks.release`` a list of N_T release times (s, 0 <= release < deadline) and
+``robots.failure`` a list of N_R failure times (s, > 0, or null: never). A scenario with no
+variant field is written as ``/1``, byte for byte as before.
 """
 
 from __future__ import annotations
@@ -25,6 +31,17 @@ from scipy.spatial.distance import cdist
 from mrta.files import read_json, write_json
 
 SCENARIO_FORMAT = "mrta-scenario/1"
+#: The format of a scenario with at least one variant field.
+SCENARIO_FORMAT_2 = "mrta-scenario/2"
+FORMATS = (SCENARIO_FORMAT, SCENARIO_FORMAT_2)
+#: The variant fields, by their name in the file.
+VARIANT_FIELDS = (
+    "robots.capacity",
+    "robots.range",
+    "robots.speed",
+    "tasks.release",
+    "robots.failure",
+)
 
 #: Largest absolute coordinate (km), deadline (s), demand, range (km) a scenario may hold:
 #: far beyond any real use, small enough that every sum and product stays finite.
@@ -90,6 +107,28 @@ def _vector(
     return out
 
 
+def _fleet(
+    name: str, value: object, n_robots: int, *, integer: bool = False, unit: str = ""
+) -> tuple[float | np.ndarray, np.ndarray]:
+    """A fleet value: one number for every robot, or a list of N_R numbers (per robot).
+
+    Returns (the value as given: a float or a read-only array, the (N_R,) per-robot array).
+    """
+    if isinstance(value, (list, tuple, np.ndarray)):
+        per_robot = _vector(name, value, positive=True, integer=integer, unit=unit)
+        if per_robot.size != n_robots:
+            raise ValueError(
+                f"{name}: has {per_robot.size} values but robots.count is {n_robots}; give one "
+                "number for the whole fleet or one per robot"
+            )
+        per_robot.flags.writeable = False
+        return per_robot, per_robot
+    number = number_field(name, value, positive=True, integer=integer)
+    per_robot = np.full(n_robots, number)
+    per_robot.flags.writeable = False
+    return number, per_robot
+
+
 def _float_array(name: str, value: object) -> np.ndarray:
     try:
         return np.asarray(value, dtype=np.float64)
@@ -99,7 +138,7 @@ def _float_array(name: str, value: object) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Scenario:
-    """One MRTA-CT instance: a depot, N_T tasks and N_R identical robots.
+    """One MRTA-CT instance: a depot, N_T tasks and N_R robots.
 
     Attributes:
         depot: (2,) depot location, km.
@@ -107,10 +146,17 @@ class Scenario:
         demand: (N_T,) int64 task demand (workload), units of demand, >= 1.
         deadline: (N_T,) float64 task deadlines, s, > 0.
         n_robots: number of robots N_R >= 1.
-        capacity: robot payload capacity C_max, units of demand (integer >= 1).
-        range: robot range Delta_max, km, > 0.
-        speed: robot speed, km/s, > 0.
+        capacity: robot payload capacity C_max, units of demand (integer >= 1): one number for
+            the fleet, or a list of N_R (a mixed fleet; stored as a read-only array).
+        range: robot range Delta_max, km, > 0: one number or N_R.
+        speed: robot speed, km/s, > 0: one number or N_R.
+        release: None (every task known at t = 0) or (N_T,) release times, s,
+            0 <= release < deadline: task i is unknown before release[i].
+        failure: None (no robot fails) or (N_R,) failure times, s, > 0, inf (null in files)
+            for a robot that never fails.
 
+    The per-robot and per-task views (``robot_capacity``, ``robot_range``, ``robot_speed``,
+    ``robot_failure``, ``task_release``) exist whether or not a variant field was given.
     Constructing one validates every field; arrays are stored read-only.
     """
 
@@ -119,10 +165,18 @@ class Scenario:
     demand: np.ndarray
     deadline: np.ndarray
     n_robots: int
-    capacity: int = 6
-    range: float = 4.0
-    speed: float = 0.01
+    capacity: Any = 6
+    range: Any = 4.0
+    speed: Any = 0.01
     name: str = field(default="", compare=False)
+    release: np.ndarray | None = None
+    failure: np.ndarray | None = None
+    # Derived in __post_init__ (read-only arrays, whether or not a variant field was given):
+    robot_capacity: np.ndarray = field(init=False, repr=False, compare=False)
+    robot_range: np.ndarray = field(init=False, repr=False, compare=False)
+    robot_speed: np.ndarray = field(init=False, repr=False, compare=False)
+    task_release: np.ndarray = field(init=False, repr=False, compare=False)
+    robot_failure: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         depot = _vector("depot", _float_array("depot", self.depot).ravel())
@@ -147,9 +201,16 @@ class Scenario:
         n_robots = number_field("robots.count", self.n_robots, positive=True, integer=True)
         if n_robots > MAX_COUNT:
             raise _fail("robots.count", self.n_robots, f"is too large (at most {MAX_COUNT})")
-        capacity = number_field("robots.capacity", self.capacity, positive=True, integer=True)
-        rng = number_field("robots.range", self.range, positive=True)
-        speed = number_field("robots.speed", self.speed, positive=True)
+        n_r = int(n_robots)
+        capacity, robot_capacity = _fleet(
+            "robots.capacity", self.capacity, n_r, integer=True, unit="capacity"
+        )
+        rng, robot_range = _fleet("robots.range", self.range, n_r, unit="range (km)")
+        speed, robot_speed = _fleet("robots.speed", self.speed, n_r, unit="speed (km/s)")
+        robot_capacity = robot_capacity.astype(np.int64)
+        robot_capacity.flags.writeable = False
+        release = self._release(self.release, deadline)
+        failure = self._failure(self.failure, n_r)
         task_xy = np.stack([x, y], axis=1)
         arrays = {
             "depot": depot,
@@ -160,10 +221,83 @@ class Scenario:
         for key, arr in arrays.items():
             arr.flags.writeable = False
             object.__setattr__(self, key, arr)
-        object.__setattr__(self, "n_robots", int(n_robots))
-        object.__setattr__(self, "capacity", int(capacity))
-        object.__setattr__(self, "range", float(rng))
-        object.__setattr__(self, "speed", float(speed))
+        object.__setattr__(self, "n_robots", n_r)
+        object.__setattr__(
+            self, "capacity", int(capacity) if isinstance(capacity, float) else robot_capacity
+        )
+        object.__setattr__(self, "range", rng)
+        object.__setattr__(self, "speed", speed)
+        object.__setattr__(self, "release", release)
+        object.__setattr__(self, "failure", failure)
+        object.__setattr__(self, "robot_capacity", robot_capacity)
+        object.__setattr__(self, "robot_range", robot_range)
+        object.__setattr__(self, "robot_speed", robot_speed)
+        zeros = np.zeros(len(x))
+        zeros.flags.writeable = False
+        object.__setattr__(self, "task_release", zeros if release is None else release)
+        never = np.full(n_r, np.inf)
+        never.flags.writeable = False
+        object.__setattr__(self, "robot_failure", never if failure is None else failure)
+
+    @staticmethod
+    def _release(value: object, deadline: np.ndarray) -> np.ndarray | None:
+        if value is None:
+            return None
+        release = _vector("tasks.release", value, unit="release (s)")
+        if release.size != deadline.size:
+            raise ValueError(
+                f"tasks.release: has {release.size} values but tasks.x has {deadline.size}; "
+                "every task list must have one value per task"
+            )
+        for i in np.flatnonzero((release < 0) | (release >= deadline)).tolist()[:1]:
+            raise _fail(
+                f"tasks.release[{i}]",
+                float(release[i]),
+                f"must be >= 0 and < the task's deadline {float(deadline[i])!r} s",
+            )
+        release.flags.writeable = False
+        return release
+
+    @staticmethod
+    def _failure(value: object, n_robots: int) -> np.ndarray | None:
+        if value is None:
+            return None
+        if isinstance(value, np.ndarray):
+            items: list[Any] = value.tolist()
+        elif isinstance(value, (list, tuple)):
+            items = list(value)
+        else:
+            raise _fail("robots.failure", value, "must be a list of N_R numbers or nulls")
+        if len(items) != n_robots:
+            raise ValueError(
+                f"robots.failure: has {len(items)} values but robots.count is {n_robots}; give "
+                "one failure time (s) or null per robot"
+            )
+        out = np.empty(n_robots)
+        for r, item in enumerate(items):
+            if item is None or (isinstance(item, float) and item == math.inf):
+                out[r] = math.inf
+            else:
+                out[r] = number_field(f"robots.failure[{r}]", item, positive=True)
+        out.flags.writeable = False
+        return out
+
+    @property
+    def variant_fields(self) -> tuple[str, ...]:
+        """The variant fields this scenario has (file names; empty for a plain scenario)."""
+        present = []
+        for name, value in (
+            ("robots.capacity", self.capacity),
+            ("robots.range", self.range),
+            ("robots.speed", self.speed),
+        ):
+            if isinstance(value, np.ndarray):
+                present.append(name)
+        if self.release is not None:
+            present.append("tasks.release")
+        if self.failure is not None:
+            present.append("robots.failure")
+        return tuple(present)
 
     @property
     def n_tasks(self) -> int:
@@ -187,15 +321,35 @@ class Scenario:
             and np.array_equal(self.task_xy, other.task_xy)
             and np.array_equal(self.demand, other.demand)
             and np.array_equal(self.deadline, other.deadline)
-            and (self.n_robots, self.capacity, self.range, self.speed)
-            == (other.n_robots, other.capacity, other.range, other.speed)
+            and self.n_robots == other.n_robots
+            and self.variant_fields == other.variant_fields
+            and np.array_equal(self.robot_capacity, other.robot_capacity)
+            and np.array_equal(self.robot_range, other.robot_range)
+            and np.array_equal(self.robot_speed, other.robot_speed)
+            and np.array_equal(self.task_release, other.task_release)
+            and np.array_equal(self.robot_failure, other.robot_failure)
         )
 
     __hash__ = None  # type: ignore[assignment]
 
     # ---- file format -------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        """The ``mrta-scenario/1`` JSON object of this scenario."""
+        """The JSON object of this scenario: ``mrta-scenario/1``, or ``/2`` with variants."""
+        data = self._dict_v1()
+        if not self.variant_fields:
+            return data
+        data["format"] = SCENARIO_FORMAT_2
+        robots, tasks = data["robots"], data["tasks"]
+        for key in ("capacity", "range", "speed"):
+            if isinstance(robots[key], np.ndarray):
+                robots[key] = robots[key].tolist()
+        if self.release is not None:
+            tasks["release"] = self.release.tolist()
+        if self.failure is not None:
+            robots["failure"] = [None if f == math.inf else f for f in self.failure.tolist()]
+        return data
+
+    def _dict_v1(self) -> dict[str, Any]:
         return {
             "format": SCENARIO_FORMAT,
             "depot": self.depot.tolist(),
@@ -215,12 +369,15 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, data: object, name: str = "") -> Scenario:
-        """Read a ``mrta-scenario/1`` object; every field is checked (ValueError names it)."""
+        """Read a ``mrta-scenario/1`` or ``/2`` object; every field is checked (ValueError
+        names it)."""
         if not isinstance(data, Mapping):
             raise _fail("scenario", type(data).__name__, "must be a JSON object")
         fmt = data.get("format")
-        if fmt != SCENARIO_FORMAT:
-            raise _fail("format", fmt, f"is not supported (expected {SCENARIO_FORMAT!r})")
+        if fmt not in FORMATS:
+            raise _fail(
+                "format", fmt, f"is not supported (expected one of {', '.join(map(repr, FORMATS))})"
+            )
         for key in ("depot", "tasks", "robots"):
             if key not in data:
                 raise ValueError(f"{key}: missing from the scenario")
@@ -253,6 +410,32 @@ class Scenario:
             )
         if len(x) == 0:
             raise ValueError("tasks: a scenario needs at least one task")
+        variants = {}
+        if fmt == SCENARIO_FORMAT:
+            for key in ("capacity", "range", "speed"):
+                value = robots[key]
+                if isinstance(value, (list, tuple)):
+                    raise _fail(
+                        f"robots.{key}",
+                        value,
+                        f"must be one number in {SCENARIO_FORMAT!r} (per-robot lists need "
+                        f"{SCENARIO_FORMAT_2!r})",
+                    )
+            for where, key in (("tasks", "release"), ("robots", "failure")):
+                if key in data[where]:
+                    raise ValueError(
+                        f"{where}.{key}: is a field of {SCENARIO_FORMAT_2!r}, not of "
+                        f"{SCENARIO_FORMAT!r}"
+                    )
+        else:
+            if "release" in tasks:
+                variants["release"] = tasks["release"]
+            if "failure" in robots:
+                variants["failure"] = robots["failure"]
+            for key, value in variants.items():
+                if value is None:
+                    where = "tasks" if key == "release" else "robots"
+                    raise ValueError(f"{where}.{key}: must be a list (leave it out for none)")
         return cls(
             depot=_vector("depot", depot),
             task_xy=np.stack([x, y], axis=1),
@@ -263,6 +446,7 @@ class Scenario:
             range=robots["range"],
             speed=robots["speed"],
             name=name,
+            **variants,
         )
 
     def save(self, path: str | os.PathLike[str]) -> Path:
@@ -280,18 +464,25 @@ class Scenario:
             raise ValueError(f"{path}: {exc}") from None
 
 
+FleetValue = float | tuple[float, float]
+
+
 def generate_scenario(
     n_tasks: int = 50,
     n_robots: int = 6,
     seed: int | np.random.Generator = 0,
     *,
-    capacity: int = 6,
-    range: float = 4.0,
-    speed: float = 0.01,
+    capacity: int | tuple[int, int] = 6,
+    range: FleetValue = 4.0,
+    speed: FleetValue = 0.01,
     demand: tuple[int, int] = (1, 10),
     deadline: tuple[float, float] = (165.0, 550.0),
     area: float = 1.0,
     name: str = "",
+    release_fraction: float = 0.0,
+    release_window: tuple[float, float] = (0.0, 300.0),
+    failure_fraction: float = 0.0,
+    failure_window: tuple[float, float] = (50.0, 400.0),
 ) -> Scenario:
     """Draw one scenario of the paper's distribution (docs/problem.md, section 1.1), fully seeded.
 
@@ -299,12 +490,22 @@ def generate_scenario(
         n_tasks: N_T >= 1.
         n_robots: N_R >= 1.
         seed: an int seed or a numpy Generator.
-        capacity: payload C_max, units of demand.
-        range: Delta_max, km.
-        speed: km/s.
+        capacity: payload C_max, units of demand; (low, high): a mixed fleet, each robot's
+            capacity an integer drawn uniformly in low..high.
+        range: Delta_max, km; (low, high): per robot, uniform in [low, high].
+        speed: km/s; (low, high): per robot, uniform in [low, high].
         demand: inclusive integer bounds (low, high) of task demand.
         deadline: bounds (low, high) of task deadlines, s (uniform).
         area: side of the square [0, area]^2 (km) holding the depot and the tasks.
+        release_fraction: the fraction (0..1) of tasks released after t = 0 (each task with
+            this probability), at a time uniform in [low, min(high, deadline)) of
+            ``release_window`` (s); the others at 0.
+        failure_fraction: the fraction (0..1) of robots that fail (each with this
+            probability), at a time uniform in (low, high] of ``failure_window`` (s).
+
+    The depot and the tasks are drawn first, exactly as for the plain scenario of the same
+    seed; each variant field is drawn afterwards from a stream of its own, so a variant
+    scenario has the plain one's depot and tasks, and the plain output never changes.
     """
     n_tasks = int(number_field("n_tasks", n_tasks, positive=True, integer=True))
     n_robots = int(number_field("n_robots", n_robots, positive=True, integer=True))
@@ -315,22 +516,90 @@ def generate_scenario(
         raise _fail("demand bounds", demand, "must be (low, high) with low <= high")
     if lo_d > hi_d:
         raise _fail("deadline bounds", deadline, "must be (low, high) with low <= high")
+    fleet = {
+        "capacity": _bounds("capacity", capacity, integer=True),
+        "range": _bounds("range", range),
+        "speed": _bounds("speed", speed),
+    }
+    release_fraction = _fraction("release_fraction", release_fraction)
+    failure_fraction = _fraction("failure_fraction", failure_fraction)
+    release_lo, release_hi = _window("release_window", release_window, zero_ok=True)
+    failure_lo, failure_hi = _window("failure_window", failure_window, zero_ok=True)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     depot = rng.uniform(0.0, area, size=2)
     task_xy = rng.uniform(0.0, area, size=(n_tasks, 2))
     task_demand = rng.integers(int(lo_w), int(hi_w), endpoint=True, size=n_tasks)
     task_deadline = rng.uniform(lo_d, hi_d, size=n_tasks)
+    variants: dict[str, Any] = {}
+    values: dict[str, Any] = {}
+    drawn = (
+        any(isinstance(v, tuple) for v in fleet.values()) or release_fraction or (failure_fraction)
+    )
+    streams = (
+        np.random.default_rng(rng.integers(2**63)).spawn(5) if drawn else [rng] * 5
+    )  # one stream per variant field, drawn only when a variant is asked for
+    for k, (key, value) in enumerate(fleet.items()):
+        if isinstance(value, tuple):
+            lo, hi = value
+            if key == "capacity":
+                values[key] = streams[k].integers(int(lo), int(hi), endpoint=True, size=n_robots)
+            else:
+                values[key] = streams[k].uniform(lo, hi, size=n_robots)
+        else:
+            values[key] = int(value) if key == "capacity" else value
+    if release_fraction:
+        chosen = streams[3].random(n_tasks) < release_fraction
+        u = streams[3].random(n_tasks)
+        top = np.minimum(release_hi, task_deadline)
+        bottom = np.minimum(release_lo, top)
+        release = bottom + u * (top - bottom)
+        release = np.where(release < task_deadline, release, np.nextafter(task_deadline, 0.0))
+        variants["release"] = np.where(chosen, release, 0.0)
+    if failure_fraction:
+        chosen = streams[4].random(n_robots) < failure_fraction
+        u = streams[4].random(n_robots)
+        failure = failure_hi - u * (failure_hi - failure_lo)  # in (low, high]
+        variants["failure"] = np.where(chosen & (failure > 0), failure, np.inf)
     return Scenario(
         depot=depot,
         task_xy=task_xy,
         demand=task_demand,
         deadline=task_deadline,
         n_robots=n_robots,
-        capacity=capacity,
-        range=range,
-        speed=speed,
+        capacity=values["capacity"],
+        range=values["range"],
+        speed=values["speed"],
         name=name,
+        **variants,
     )
+
+
+def _bounds(name: str, value: object, *, integer: bool = False) -> float | tuple[float, float]:
+    """One fleet value, or (low, high) bounds of per-robot draws; ValueError names ``name``."""
+    if isinstance(value, (tuple, list)):
+        if len(value) != 2:
+            raise _fail(name, value, "must be one number or (low, high)")
+        lo, hi = (number_field(name, v, positive=True, integer=integer) for v in value)
+        if lo > hi:
+            raise _fail(name, value, "must be (low, high) with low <= high")
+        return (lo, hi)
+    return number_field(name, value, positive=True, integer=integer)
+
+
+def _fraction(name: str, value: object) -> float:
+    number = number_field(name, value)
+    if not 0.0 <= number <= 1.0:
+        raise _fail(name, value, "must be in [0, 1]")
+    return number
+
+
+def _window(name: str, value: object, *, zero_ok: bool) -> tuple[float, float]:
+    if not isinstance(value, (tuple, list)) or len(value) != 2:
+        raise _fail(name, value, "must be (low, high), s")
+    lo, hi = (number_field(name, v) for v in value)
+    if lo < 0 or hi < lo or (not zero_ok and lo <= 0):
+        raise _fail(name, value, "must be (low, high) with 0 <= low <= high, s")
+    return lo, hi
 
 
 def load_scenarios(folder: str | os.PathLike[str]) -> list[Scenario]:

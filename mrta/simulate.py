@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import time as _time
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +30,10 @@ from mrta.problems.collective_transport import CollectiveTransport
 from mrta.scenario import Scenario, number_field
 
 TRACE_FORMAT = "mrta-trace/1"
+#: An episode warns once its decisions pass this many per robot and task: ordinary episodes take
+#: 1-25 (BiG-MRTA at 500/120: 16); an incentive whose weights tie everywhere can make waiting
+#: robots re-decide at every other robot's decision (docs/performance.md, "Ties").
+DECISIONS_PER_LINE_WARNING = 50
 _RECORD_KEYS = ("time", "robot", "action", "delivered", "arrival")
 
 
@@ -130,6 +135,7 @@ def run_episode(
     total_reward = 0.0
     clock = _time.perf_counter
     start = clock()
+    explosion = DECISIONS_PER_LINE_WARNING * (scenario.n_tasks + scenario.n_robots)
     for robot, has_choice in problem.decisions(state):
         if has_choice:
             t0 = clock()
@@ -146,9 +152,20 @@ def run_episode(
         else:
             action = DEPOT
         record, reward = problem.step(state, robot, action)
-        total_reward += reward
+        total_reward += reward + problem.collect_reward(state)
         if record is not None:
             decisions.append(record)
+            if len(decisions) == explosion:
+                warnings.warn(
+                    f"mrta: {label!r} has taken {explosion} decisions on a {scenario.n_tasks}-task "
+                    f"/ {scenario.n_robots}-robot scenario ({DECISIONS_PER_LINE_WARNING} per task "
+                    "and robot) and goes on: robots waiting at the depot re-decide at every other "
+                    "robot's decision, which weights that tie everywhere make endless "
+                    "(docs/performance.md, 'Ties')",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+    total_reward += problem.collect_reward(state)  # events after the last decision
     wall = clock() - start
     completed = (np.flatnonzero(state.completed()) + 1).tolist()
     provenance = getattr(policy, "provenance", None)

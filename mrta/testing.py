@@ -393,8 +393,8 @@ def check_matcher(
     be an (N_R,) array of ints in -1..N_T-1, with no column twice, only positive-weight edges
     matched, and a total weight equal to the maximum (scipy's ``linear_sum_assignment``; which
     of several equally heavy matchings is free). The input is read-only and must stay so.
-    Replaying the first random sequence after all the others must give the same answers
-    (``reset`` forgets the warm state).
+    Replaying the first random sequence at once, and again after all the others, must give the
+    same answers (deterministic; ``reset`` forgets any warm state).
 
     Args:
         matcher: a Matcher, or the name of a registered matcher.
@@ -551,7 +551,9 @@ def check_trace(
 
     Raises:
         CheckError: the trace breaks a rule (with ``raise_on_error``); ``.errors`` lists them.
-        ValueError: the path cannot be read as JSON (there is no trace to referee).
+        ValueError: the path cannot be read as JSON (there is no trace to referee), or the
+            scenario has release or failure times (docs/problem.md, section 3), whose rules the
+            referee does not judge yet (per-robot capacity, range and speed it does).
 
     Example::
 
@@ -577,22 +579,24 @@ def check_trace(
     return errors
 
 
-def _integral(value: object) -> bool:
-    """An integer JSON value (an integral float like 3.0 included), not a bool."""
-    if isinstance(value, (bool, np.bool_)):
-        return False
-    if isinstance(value, (int, np.integer)):
-        return True
-    return isinstance(value, (float, np.floating)) and math.isfinite(value) and value == int(value)
-
-
 def _real(value: object) -> bool:
-    """A finite real JSON number, not a bool."""
-    return (
-        not isinstance(value, (bool, np.bool_))
-        and isinstance(value, (int, float, np.integer, np.floating))
-        and math.isfinite(value)
-    )
+    """A finite real JSON number of float range, not a bool."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.integer, np.floating)
+    ):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an int beyond float range
+        return False
+
+
+def _integral(value: object) -> bool:
+    """An integer JSON value of float range (an integral float like 3.0 included), not a bool."""
+    if not _real(value):
+        return False
+    number = float(value)  # type: ignore[arg-type]  # a real number, checked above
+    return number == int(number)
 
 
 def _close(a: float, b: float) -> bool:
@@ -609,14 +613,17 @@ class _Referee:
             return self.errors
         try:
             self._replay(records)
-        except _Stop:
-            self.errors.append(f"... replay stopped after {MAX_ERRORS} broken rules")
+        except _Stop as stop:
+            self.errors.append(f"... replay stopped: {stop}")
         return self.errors
 
-    def _fail(self, message: str) -> None:
+    def _fail(self, message: str, *, stop: str = "") -> None:
+        """Record a broken rule; ``stop`` (why the replay cannot go on) ends the replay."""
         self.errors.append(message)
+        if stop:
+            raise _Stop(stop)
         if len(self.errors) >= MAX_ERRORS:
-            raise _Stop
+            raise _Stop(f"{MAX_ERRORS} broken rules")
 
     # -- the format ------------------------------------------------------------------------
     def _read(self, data: Any) -> list[tuple[int, float, int, int, float]] | None:
@@ -638,6 +645,16 @@ class _Referee:
         except ValueError as exc:
             self.errors.append(f"scenario.{exc}")
             return None
+        variants = [
+            name
+            for name, attr in (("tasks.release", "release"), ("robots.failure", "failure"))
+            if getattr(sc, attr, None) is not None
+        ]
+        if variants:
+            raise ValueError(
+                f"check_trace: the scenario has {' and '.join(variants)} (docs/problem.md, "
+                "section 3): the referee does not judge those rules yet"
+            )
         self.sc = sc
         if not isinstance(data["allocator"], str):
             self.errors.append(f"allocator: {data['allocator']!r} is not a string")
@@ -687,16 +704,18 @@ class _Referee:
     def _replay(self, records: list[tuple[int, float, int, int, float]]) -> None:
         sc = self.sc
         n_r, n_t = sc.n_robots, sc.n_tasks
-        xy = [(float(sc.depot[0]), float(sc.depot[1]))]
-        xy += [(float(x), float(y)) for x, y in sc.task_xy]
-        self.d = [[math.hypot(ax - bx, ay - by) for bx, by in xy] for ax, ay in xy]  # km
+        self.xy = [(float(sc.depot[0]), float(sc.depot[1]))]  # node locations, km
+        self.xy += [(float(x), float(y)) for x, y in sc.task_xy]
         self.deadline = [float(v) for v in sc.deadline]  # s
         self.demand = [int(v) for v in sc.demand]
-        self.speed, self.capacity, self.range = sc.speed, sc.capacity, sc.range
+        # Per robot (a fleet value or one per robot, docs/problem.md section 3.2, rule 1).
+        self.speed = self._per_robot(sc.speed, float)  # km/s
+        self.capacity = self._per_robot(sc.capacity, int)  # units
+        self.range = self._per_robot(sc.range, float)  # km
         self.node = [DEPOT] * n_r  # where each robot is (or is going)
         self.next_time = [0.0] * n_r  # its arrival there = its next decision, s
-        self.payload = [sc.capacity] * n_r  # units left on arrival
-        self.range_left = [sc.range] * n_r  # km left on arrival
+        self.payload = list(self.capacity)  # units left on arrival
+        self.range_left = list(self.range)  # km left on arrival
         self.retired = [False] * n_r
         self.unreserved = list(self.demand)
         self.reserved = [0] * n_t
@@ -704,8 +723,7 @@ class _Referee:
         for k, record in enumerate(records):
             robot, time = record[0], record[1]
             where = f"decisions[{k}] (robot {robot}, t={time:.6g} s)"
-            if not self._turn_of(robot, where):
-                continue
+            self._turn_of(robot, where)
             self._decide(where, *record)
 
         while (last := self._next()) is not None:  # after the last record: all retire
@@ -728,6 +746,16 @@ class _Referee:
                 f"completion_rate: {self.rate!r}, but {len(done)} of {n_t} tasks were "
                 f"completed ({len(done) / n_t!r})"
             )
+
+    def _per_robot(self, value: Any, kind: type) -> list[Any]:
+        """A scenario's fleet value (a number, or one per robot) as one value per robot."""
+        values = np.broadcast_to(np.asarray(value), (self.sc.n_robots,))
+        return [kind(v) for v in values.tolist()]
+
+    def d(self, a: int, b: int) -> float:
+        """The distance between nodes ``a`` and ``b`` (0 = depot, i = task i), km."""
+        (ax, ay), (bx, by) = self.xy[a], self.xy[b]
+        return math.hypot(ax - bx, ay - by)
 
     def _next(self) -> int | None:
         """The next robot to decide: earliest arrival among the active, ties to lowest index."""
@@ -754,13 +782,13 @@ class _Referee:
             why.append(f"task {action} has no demand left to reserve")
         if self.payload[robot] <= 0:
             why.append("the robot has no payload left")
-        reach = self.next_time[robot] + self.d[p][action] / self.speed
+        reach = self.next_time[robot] + self.d(p, action) / self.speed[robot]
         if reach > self.deadline[i] + slack * max(1.0, self.deadline[i]):
             why.append(
                 f"it reaches task {action} at {reach:.6g} s, after its deadline "
                 f"{self.deadline[i]:.6g} s"
             )
-        trip = self.d[p][action] + self.d[action][DEPOT]
+        trip = self.d(p, action) + self.d(action, DEPOT)
         if trip > self.range_left[robot] + slack * max(1.0, self.range_left[robot]):
             why.append(
                 f"there and home is {trip:.6g} km with {self.range_left[robot]:.6g} km of "
@@ -780,19 +808,22 @@ class _Referee:
             return True
         return False
 
-    def _turn_of(self, robot: int, where: str) -> bool:
-        """Bring the replay to ``robot``'s decision; False if the record cannot be replayed."""
+    def _turn_of(self, robot: int, where: str) -> None:
+        """Bring the replay to ``robot``'s decision (retiring the robots that may leave no
+        record first); a robot out of turn ends the replay."""
+        desync = "the decisions no longer follow the order of the rules"
         while (turn := self._next()) is not None and turn != robot:
             if not self._retire_silently(turn):
                 self._fail(
                     f"{where}: out of turn: robot {turn} decides next, at "
-                    f"t={self.next_time[turn]:.6g} s (earliest arrival, ties to the lowest index)"
+                    f"t={self.next_time[turn]:.6g} s (earliest arrival, ties to the lowest index)",
+                    stop=desync,
                 )
-                break
         if self.retired[robot]:
-            self._fail(f"{where}: robot {robot} has retired (or had to): it takes no decision")
-            return False
-        return True
+            self._fail(
+                f"{where}: robot {robot} has retired (or had to): it takes no decision",
+                stop=desync,
+            )
 
     def _decide(
         self, where: str, robot: int, time: float, action: int, delivered: int, arrival: float
@@ -800,7 +831,8 @@ class _Referee:
         if not _close(time, self.next_time[robot]):
             self._fail(
                 f"{where}: the robot decides at t={time!r} s but arrives at "
-                f"t={self.next_time[robot]!r} s"
+                f"t={self.next_time[robot]!r} s",
+                stop="the decision times no longer follow the rules",
             )
         t, p = self.next_time[robot], self.node[robot]
         if action == DEPOT:
@@ -815,14 +847,15 @@ class _Referee:
                     self._fail(f"{where}: waits with no later robot: it retires, no record")
                     expected = arrival
             else:
-                leg = self.d[p][DEPOT]
-                expected = t + leg / self.speed
+                leg = self.d(p, DEPOT)
+                expected = t + leg / self.speed[robot]
                 if leg > self.range_left[robot] * (1 + 1e-9) + 1e-9:
                     self._fail(
                         f"{where}: the trip home is {leg:.6g} km with "
                         f"{self.range_left[robot]:.6g} km of range left"
                     )
-            self.payload[robot], self.range_left[robot] = self.capacity, self.range
+            self.payload[robot] = self.capacity[robot]
+            self.range_left[robot] = self.range[robot]
         else:
             i = action - 1
             why = self._feasible(robot, action, 1e-9)
@@ -837,11 +870,10 @@ class _Referee:
             self.unreserved[i] -= q
             self.reserved[i] += q
             self.payload[robot] -= q
-            self.range_left[robot] -= self.d[p][action]
-            expected = t + self.d[p][action] / self.speed
-        if not _close(arrival, expected):
+            self.range_left[robot] -= self.d(p, action)
+            expected = t + self.d(p, action) / self.speed[robot]
+        if not _close(arrival, expected):  # reported; the replay goes on at the trace's time
             self._fail(f"{where}: arrival {arrival!r} s, the rules give {expected!r} s")
-            arrival = expected
         self.node[robot] = action
         self.next_time[robot] = arrival
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from decision_states import decision_state
 
 from mrta import (
     DEPOT,
@@ -14,14 +15,13 @@ from mrta import (
     Policy,
     generate_scenario,
 )
+from mrta.testing import check_trace
 from mrta_plugins.bigmrta import ExpertIncentive
 
 
 def _state(n_t=20, n_r=4, seed=0):
-    problem = CollectiveTransport()
-    state = problem.reset(generate_scenario(n_t, n_r, seed=seed))
-    problem.next_robot(state)
-    return state
+    """The state at the first decision (the ``first_decision`` fixture's helper)."""
+    return decision_state(generate_scenario(n_t, n_r, seed=seed))
 
 
 def test_readme_example_runs():
@@ -81,9 +81,10 @@ def test_unmatched_robot_goes_to_the_depot():
 
     problem = CollectiveTransport()
     state = problem.reset(generate_scenario(10, 3, seed=0))
-    problem.next_robot(state)
-    problem.step(state, 0, int(np.flatnonzero(state.feasible[0])[0]) + 1)
-    problem.next_robot(state)  # robot 1 now: it has no edge
+    decisions = problem.decisions(state)
+    robot, _ = next(decisions)
+    problem.step(state, robot, int(np.flatnonzero(state.feasible[robot])[0]) + 1)
+    assert next(decisions)[0] == 1  # robot 1 now: it has no edge
     assert Allocator(incentive=OnlyRobotZero()).decide(state, 1) == DEPOT
 
 
@@ -95,8 +96,8 @@ def test_infeasible_edges_are_removed():
     state = _state(seed=4)
     allocator = Allocator(incentive=Everywhere())
     assert ((allocator.weights(state) > 0) == state.feasible).all()
-    check = allocator.run(generate_scenario(20, 3, seed=1))
-    assert check.completion_rate >= 0
+    episode = allocator.run(generate_scenario(20, 3, seed=1))  # check=True: no infeasible move
+    assert check_trace(episode) == [] and episode.completion_rate > 0
 
 
 @pytest.mark.parametrize(

@@ -100,9 +100,30 @@ def test_tiny_grid_end_to_end(tiny, capsys):
         with Image.open(out / name) as image:
             image.verify()
             assert image.format == "PNG"
-    # the tables on stdout
+    # the terminal gets a compact summary; the full tables are in report.md
     assert "| N_T | N_R | BiG-MRTA | Feas-Rnd |" in printed
-    assert "BiG-MRTA paper" in printed
+    assert "Best per size:" in printed and "Time per decision" in printed
+    assert f"{out / 'report.md'}" in printed
+    for full_table_only in ("Paired tests", "BiG-MRTA vs Feas-Rnd", "ours/paper", "| 20x2 |"):
+        assert full_table_only not in printed
+    assert len(printed.splitlines()) <= 25
+    # the plugins that played: in every row and in the report
+    assert {r["status"] for r in rows} == {"ok"}
+    assert all(
+        "incentive bigmrta: mrta " in r["plugins"] for r in rows if r["allocator"] == "bigmrta"
+    )
+    assert all("policy feasrnd: mrta " in r["plugins"] for r in rows if r["allocator"] == "feasrnd")
+    assert "## Plugins that played" in report and "matcher hungarian: mrta " in report
+    # the settings the rows were made with, next to them
+    settings = json.loads((out / "run.json").read_text())
+    assert settings["format"] == "mrta-benchmark-run/1"
+    assert (settings["sizes"], settings["count"], settings["seed"]) == (
+        ["20x2", "20x4", "40x4"],
+        3,
+        0,
+    )
+    assert settings["allocators"] == ["bigmrta", "feasrnd"]
+    assert settings["scenarios"] == str((root / "scenarios").resolve())
 
 
 def test_resume_plays_only_the_missing_rows(tiny, capsys):
@@ -128,8 +149,8 @@ def test_resume_plays_only_the_missing_rows(tiny, capsys):
     assert resumed[:5] == full[:5] and resumed[9:] == full[9:]  # kept rows untouched
     # the same seeds give the same CSV, whatever the backend and the order of play
     assert _untimed(resumed) == _untimed(full)
-    # resuming under another seed is refused
-    with pytest.raises(ValueError, match="not part of this benchmark"):
+    # resuming under another seed is refused, naming the setting
+    with pytest.raises(ValueError, match="seed: 0 there, 9 now"):
         run_benchmark(BenchmarkConfig(**{**config.__dict__, "seed": 9}), echo=lambda _: None)
 
 
@@ -200,7 +221,8 @@ def test_default_allocators_skip_the_unbuildable(with_unbuildable, tmp_path):
     )
     result = run_benchmark(config, echo=lines.append)
     assert result.allocators == ["bigmrta", "feasrnd"]
-    assert result.skipped == {"needs-checkpoint": "checkpoint: none given"}
+    assert list(result.skipped) == ["needs-checkpoint"]
+    assert result.skipped["needs-checkpoint"].endswith("checkpoint: none given")
     assert any("skipping allocator 'needs-checkpoint'" in line for line in lines)
     assert "needs-checkpoint" in (tmp_path / "o" / "report.md").read_text()
 
@@ -221,10 +243,9 @@ def test_requested_unbuildable_allocator_is_an_error(with_unbuildable, tmp_path,
         "--no-progress",
     ]
     assert main(argv) == 2
-    assert (
-        "allocator 'needs-checkpoint' cannot be built: checkpoint: none given"
-        in capsys.readouterr().err
-    )
+    err = capsys.readouterr().err
+    assert "allocator 'needs-checkpoint' cannot be built" in err
+    assert err.rstrip().endswith("checkpoint: none given")
     assert main([*argv[:6], "no-such-allocator", *argv[7:]]) == 2
     assert "'no-such-allocator' is not installed" in capsys.readouterr().err
 

@@ -130,7 +130,12 @@ def test_csv_round_trip(serial_rows, tmp_path):
     [
         ("a,b\n", "header"),
         (",".join(CSV_COLUMNS) + "\n10x2,10,2,s,bigmrta\n", "line 2: 5 values"),
-        (",".join(CSV_COLUMNS) + "\n10x2,10,2,s,bigmrta,nan,1,0.1,0.1,1,3\n", "completion_rate"),
+        (
+            ",".join(CSV_COLUMNS) + "\n10x2,10,2,s,bigmrta,nan,1,0.1,0.1,1,3,ok,\n",
+            "completion_rate",
+        ),
+        (",".join(CSV_COLUMNS) + "\n10x2,10,2,s,bigmrta,,1,0.1,0.1,1,3,ok,\n", "completion_rate"),
+        (",".join(CSV_COLUMNS) + "\n10x2,10,2,s,bigmrta,0.5,1,0.1,0.1,1,3,done,\n", "status"),
     ],
 )
 def test_bad_csv_is_refused(tmp_path, text, match):

@@ -17,8 +17,6 @@ from mrta import (
     generate_scenario,
     plugins,
 )
-from mrta.nn import bigcam as bigcam_net
-from mrta.nn.bigcam import BiGCAMNet
 from mrta.nn.inputs import (
     ModelInputs,
     from_observation,
@@ -26,7 +24,9 @@ from mrta.nn.inputs import (
 )
 from mrta.rl.checkpoint import model_checkpoint, save_checkpoint
 from mrta.rl.envs import TrainingEnv
+from mrta_plugins.bigcam import network as bigcam_net
 from mrta_plugins.bigcam.incentive import BiGCAMIncentive
+from mrta_plugins.bigcam.network import BiGCAMNet
 
 torch.set_num_threads(1)
 
@@ -94,10 +94,10 @@ def test_log_prob_and_entropy_equal_torch_distributions() -> None:
 
 
 def test_sb3_policy_log_prob_matches_its_samples(net: BiGCAMNet) -> None:
-    from mrta.rl.policies import BiGCAMPolicy
+    from mrta_plugins.bigcam.learned import BiGCAMActorCritic
 
     env = TrainingEnv(20, 4, action="bigraph")
-    policy = BiGCAMPolicy(
+    policy = BiGCAMActorCritic(
         env.observation_space, env.action_space, lambda _: 1e-4, arch=dict(net.arch)
     )
     policy.net.load_state_dict(net.state_dict())
@@ -121,10 +121,10 @@ def test_sb3_policy_log_prob_matches_its_samples(net: BiGCAMNet) -> None:
 
 
 def test_epsilon_greedy_mixes_samples_and_means(net: BiGCAMNet) -> None:
-    from mrta.rl.policies import BiGCAMPolicy
+    from mrta_plugins.bigcam.learned import BiGCAMActorCritic
 
     env = TrainingEnv(30, 6, action="bigraph")
-    policy = BiGCAMPolicy(
+    policy = BiGCAMActorCritic(
         env.observation_space,
         env.action_space,
         lambda _: 1e-4,
@@ -143,7 +143,7 @@ def test_epsilon_greedy_mixes_samples_and_means(net: BiGCAMNet) -> None:
     sampled = (actions[0] != greedy[0])[edges].float().mean().item()
     assert 0.05 < sampled < 0.4  # about epsilon = 0.2 of the edges are sampled
     with pytest.raises(ValueError, match="exploration"):
-        BiGCAMPolicy(
+        BiGCAMActorCritic(
             env.observation_space, env.action_space, lambda _: 1e-4, exploration="boltzmann"
         )
 
@@ -224,10 +224,10 @@ def test_env_applies_the_hungarian_match_of_the_weights() -> None:
 
 
 def test_plugin_weights_equal_the_sb3_policys_deterministic_action(net: BiGCAMNet) -> None:
-    from mrta.rl.policies import BiGCAMPolicy
+    from mrta_plugins.bigcam.learned import BiGCAMActorCritic
 
     env = TrainingEnv(25, 4, action="bigraph")
-    policy = BiGCAMPolicy(
+    policy = BiGCAMActorCritic(
         env.observation_space, env.action_space, lambda _: 1e-4, arch=dict(net.arch)
     )
     policy.net.load_state_dict(net.state_dict())

@@ -12,10 +12,10 @@ torch = pytest.importorskip("torch")
 from decision_states import random_states
 
 from mrta import Allocator, generate_scenario
-from mrta.nn.capam import CapAMNet
 from mrta.nn.inputs import ModelInputs, from_observation, from_state
 from mrta.rl.checkpoint import model_checkpoint, save_checkpoint
 from mrta.rl.envs import TrainingEnv
+from mrta_plugins.capam.network import CapAMNet
 from mrta_plugins.capam.policy import CapAMPolicy
 
 torch.set_num_threads(1)
@@ -112,10 +112,12 @@ def test_padded_batch_equals_single_states(net: CapAMNet) -> None:
 
 
 def test_plugin_decides_as_the_trained_sb3_policy(net: CapAMNet) -> None:
-    from mrta.rl.policies import CapAMPolicy as SB3CapAM
+    from mrta_plugins.capam.learned import CapAMActorCritic
 
     env = TrainingEnv(25, 4)
-    policy = SB3CapAM(env.observation_space, env.action_space, lambda _: 1e-4, arch=dict(net.arch))
+    policy = CapAMActorCritic(
+        env.observation_space, env.action_space, lambda _: 1e-4, arch=dict(net.arch)
+    )
     policy.net.load_state_dict(net.state_dict())
     plugin = CapAMPolicy(network=net)
     obs, _ = env.reset(seed=4)
@@ -147,5 +149,7 @@ def test_bad_options_are_value_errors(net: CapAMNet) -> None:
         CapAMPolicy(network=torch.nn.Linear(2, 2))
     with pytest.raises(ValueError, match="threads"):
         CapAMPolicy(network=net, threads=0)
-    with pytest.raises(ValueError, match="bad options"):
+    with pytest.raises(ValueError, match="unknown option 'colour'; options: checkpoint"):
         Allocator("capam", colour="red")
+    with pytest.raises(ValueError, match="sample"):  # typed by the factory's signature
+        Allocator("capam", network=net, sample="False")

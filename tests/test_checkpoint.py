@@ -7,16 +7,12 @@ import os
 import pickle
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 
 from mrta import Allocator, generate_scenario
-from mrta.nn.bigcam import BiGCAMNet
-from mrta.nn.capam import CapAMNet
 from mrta.nn.inputs import from_state
-from mrta.problems.collective_transport import CollectiveTransport
 from mrta.rl import checkpoint as ckpt
 from mrta.rl.checkpoint import (
     FORMAT,
@@ -28,6 +24,8 @@ from mrta.rl.checkpoint import (
     resolve_checkpoint,
     save_checkpoint,
 )
+from mrta_plugins.bigcam.network import BiGCAMNet
+from mrta_plugins.capam.network import CapAMNet
 
 torch.set_num_threads(1)
 
@@ -40,21 +38,14 @@ def capam_file(tmp_path: Path) -> Path:
     )
 
 
-def _state():
-    problem = CollectiveTransport()
-    state = problem.reset(generate_scenario(20, 4, seed=1))
-    problem.next_robot(state)
-    return state
-
-
 @pytest.mark.parametrize("cls", [CapAMNet, BiGCAMNet])
-def test_round_trip_gives_the_same_network(tmp_path: Path, cls: type) -> None:
+def test_round_trip_gives_the_same_network(tmp_path: Path, cls: type, first_decision) -> None:
     torch.manual_seed(1)
     net = cls(hidden=16, layers=1, powers=2, hops=1, heads=2).eval()
     path = save_checkpoint(tmp_path / "m.pt", model_checkpoint(net, {"steps": 123}))
     loaded, data = load_network(path, net.kind)
     assert data.arch == net.arch and data.training["steps"] == 123 and data.resume is None
-    x = from_state(_state())
+    x = from_state(first_decision(generate_scenario(20, 4, seed=1)))
     with torch.no_grad():
         for a, b in zip(net(x), loaded(x), strict=False):
             assert torch.equal(a, b)
@@ -171,13 +162,15 @@ def test_resolve_checkpoint_paths_folders_and_shipped_names(
         resolve_checkpoint("capam", run)
     (run / "model.pt").write_bytes(capam_file.read_bytes())
     assert resolve_checkpoint("capam", run) == run / "model.pt"
-    monkeypatch.setattr(ckpt, "shipped_models", lambda model: {})
+    monkeypatch.setattr(ckpt, "shipped_models", lambda model, package=None: {})
     with pytest.raises(ValueError, match=r"no trained model is shipped.*mrta train capam"):
         resolve_checkpoint("capam", None)
     with pytest.raises(ValueError, match="neither a file nor a shipped model"):
         resolve_checkpoint("capam", "nonexistent-name")
     monkeypatch.setattr(
-        ckpt, "shipped_models", lambda model: {"default": capam_file, "small": capam_file}
+        ckpt,
+        "shipped_models",
+        lambda model, package=None: {"default": capam_file, "small": capam_file},
     )
     assert resolve_checkpoint("capam", None) == capam_file
     assert resolve_checkpoint("capam", "small") == capam_file
@@ -197,5 +190,69 @@ def test_model_file_is_small(capam_file: Path) -> None:
     # The model-only file holds the weights (float32) plus a little metadata.
     net, _ = load_network(capam_file, "capam")
     n = sum(p.numel() for p in net.parameters())
-    assert capam_file.stat().st_size < 4 * n + 64_000
-    assert np.isfinite(n)
+    assert 4 * n <= capam_file.stat().st_size < 4 * n + 64_000  # every float32 weight, in it
+
+
+def test_a_huge_width_is_refused_before_anything_is_allocated(tmp_path: Path) -> None:
+    # A valid-looking file (its digest recomputed) whose hyperparameters ask for a network of
+    # terabytes: refused with a ValueError naming the hyperparameter, never allocated.
+    c = load_checkpoint(
+        save_checkpoint(tmp_path / "small.pt", model_checkpoint(CapAMNet(hidden=8, heads=2)))
+    )
+    huge = save_checkpoint(
+        tmp_path / "huge.pt", Checkpoint("capam", {**c.arch, "hidden": 2**20}, c.weights)
+    )
+    with pytest.raises(ValueError, match=r"hidden = 1048576 must be an integer from 1 to 4096"):
+        load_network(huge, "capam")
+    with pytest.raises(ValueError, match="hidden"):
+        Allocator("capam", checkpoint=str(huge))
+
+    # Whatever the network, its size is checked on torch's meta device against the weights
+    # the file holds before the real one is built.
+    class Square(torch.nn.Module):
+        def __init__(self, width: int) -> None:
+            super().__init__()
+            self.arch = {"width": width}
+            self.layer = torch.nn.Linear(width, width)
+
+    weights = Square(2).state_dict()
+    with pytest.raises(ValueError, match="more than the 2 GiB allowed"):
+        build_network(Checkpoint("capam", {"width": 10**6}, weights), network=Square)
+    with pytest.raises(ValueError, match=r"weight layer.weight has shape \(2, 2\).*incompatible"):
+        build_network(Checkpoint("capam", {"width": 3}, weights), network=Square)
+    assert build_network(Checkpoint("capam", {"width": 2}, weights), network=Square).arch == {
+        "width": 2
+    }
+
+
+def test_a_refused_file_is_explained_in_our_words(tmp_path: Path) -> None:
+    # torch's own text for a refused pickle reads as advice to load it unsafely; ours says why
+    # it was refused and that nothing ran.
+    class Exploit:
+        def __reduce__(self):
+            return (os.system, ("true",))
+
+    path = tmp_path / "evil.pt"
+    torch.save({"format": FORMAT, "x": Exploit()}, path, pickle_module=pickle)
+    with pytest.raises(ValueError) as refused:
+        load_checkpoint(path)
+    message = str(refused.value)
+    assert "refused because it holds a Python object" in message and "nothing in it" in message
+    assert "weights_only" not in message and "Re-running" not in message
+    (tmp_path / "junk.pt").write_bytes(b"PK\x03\x04" + os.urandom(500))
+    with pytest.raises(ValueError, match="truncated, corrupt or not a torch file") as junk:
+        load_checkpoint(tmp_path / "junk.pt")
+    assert "weights_only" not in str(junk.value)
+
+
+def test_a_checkpoint_names_a_registered_learned_model(tmp_path: Path, capam_file: Path) -> None:
+    # Loading dispatches on the model the file names, through the registry.
+    c = load_checkpoint(capam_file)
+    payload = torch.load(capam_file, weights_only=True)
+    payload["meta"] = payload["meta"].replace('"model": "capam"', '"model": "nobody"')
+    payload["digest"] = ckpt._digest(payload["meta"], payload["tensors"])
+    torch.save(payload, tmp_path / "nobody.pt")
+    other = load_checkpoint(tmp_path / "nobody.pt")
+    assert other.model == "nobody" and other.arch == c.arch
+    with pytest.raises(ValueError, match=r"learned 'nobody' is not installed; installed: .*capam"):
+        build_network(other)

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tracecheck import check_trace
 
 from mrta import DEPOT, Allocator, CollectiveTransport, Policy, generate_scenario, run_episode
 from mrta.simulate import parse_trace
+from mrta.testing import check_trace
 
 
 class RandomWithDepot(Policy):
@@ -155,7 +155,8 @@ def test_lone_waiting_robot_retires():
 
 @pytest.mark.parametrize("tamper", ["over_deliver", "late", "skip_home", "wrong_completed"])
 def test_the_referee_catches_broken_traces(tamper):
-    """tracecheck is only worth something if it fails on broken traces."""
+    """The referee (mrta.testing.check_trace) is only worth something if it fails on broken
+    traces (tests/test_testing.py tampers with many more)."""
     trace = Allocator("bigmrta").run(generate_scenario(30, 3, seed=4)).to_trace()
     task_moves = [d for d in trace["decisions"] if d["action"] > 0]
     if tamper == "over_deliver":

@@ -9,12 +9,16 @@ import contextlib
 import copy
 import json
 import os
+import re
+import tracemalloc
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mrta import Allocator, Scenario, generate_scenario
 from mrta.files import loads
+from mrta.scenario import MAX_COUNT
 from mrta.simulate import parse_trace
 
 N = int(os.environ.get("FUZZ_EXAMPLES", "1500"))
@@ -116,13 +120,35 @@ def test_truncated_scenario_files(tmp_path_factory, cut):
     _only_value_errors(Scenario.load, path)
 
 
-def test_deep_nesting_is_a_value_error():
+def test_deep_nesting_is_a_value_error(tmp_path):
     deep = "[" * 200_000 + "]" * 200_000
-    _only_value_errors(loads, deep)
-    doc = VALID_SCENARIO | {"tasks": {"x": json.loads("[" * 500 + "]" * 500)}}
-    _only_value_errors(Scenario.from_dict, doc)
+    with pytest.raises(ValueError, match=r"^<string>: JSON nested too deeply$"):
+        loads(deep)
+    path = tmp_path / "deep.json"
+    path.write_text(deep)
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(path))}: JSON nested too deeply$"):
+        Scenario.load(path)
+    nested = json.loads("[" * 500 + "]" * 500)  # parses: too deep only for a number
+    doc = VALID_SCENARIO | {"tasks": VALID_SCENARIO["tasks"] | {"x": nested}}
+    with pytest.raises(ValueError, match=r"^tasks\.x\[0\]: \[\[\[.* must be a number$"):
+        Scenario.from_dict(doc)
 
 
-def test_huge_counts_are_refused_without_allocating():
-    doc = _replace(VALID_SCENARIO, ("robots", "count"), 10**12)
-    _only_value_errors(Scenario.from_dict, doc)
+@pytest.mark.parametrize(
+    "path,value,message",
+    [
+        (("robots", "count"), 10**12, r"robots\.count: 1000000000000 is out of range"),
+        (("robots", "count"), 10**7, r"robots\.count: 10000000 is too large \(at most 1000000\)"),
+        (("tasks", "x"), [0.5] * (MAX_COUNT + 1), r"tasks\.x: .* is too long \(at most 1000000\)"),
+    ],
+)
+def test_huge_counts_are_refused_without_allocating(path, value, message):
+    doc = _replace(VALID_SCENARIO, path, value)
+    tracemalloc.start()
+    try:
+        with pytest.raises(ValueError, match=message):
+            Scenario.from_dict(doc)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 16 * 2**20, f"{peak} bytes allocated before refusing"

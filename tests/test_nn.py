@@ -7,7 +7,9 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from mrta import CollectiveTransport, generate_scenario
+from decision_states import decision_state
+
+from mrta import generate_scenario
 from mrta.env import observation
 from mrta.features import similarity_adjacency as numpy_adjacency
 from mrta.features import task_features
@@ -128,17 +130,8 @@ def test_attention_decoder_masks_and_sizes() -> None:
 
 
 def _played_state(n_tasks: int, n_robots: int, decisions: int, seed: int = 0):
-    problem = CollectiveTransport()
-    state = problem.reset(generate_scenario(n_tasks, n_robots, seed=seed))
-    rng = np.random.default_rng(seed)
-    for _ in range(decisions):
-        robot = problem.next_robot(state)
-        if robot is None:
-            raise AssertionError("the episode ended: ask for fewer decisions")
-        feasible = np.flatnonzero(state.feasible[robot])
-        problem.step(state, robot, int(rng.choice(feasible)) + 1 if feasible.size else 0)
-    problem.next_robot(state)
-    return state
+    """The state at decision ``decisions`` of a seeded scenario (random decisions before)."""
+    return decision_state(generate_scenario(n_tasks, n_robots, seed=seed), decisions, seed)
 
 
 def test_inputs_from_state_equal_inputs_from_the_padded_observation() -> None:

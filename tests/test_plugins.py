@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import site
 import subprocess
 import sys
+from importlib import metadata
 from pathlib import Path
 from typing import Literal
 
@@ -254,43 +257,79 @@ def test_a_constructor_error_names_the_plugin_and_is_not_bad_options():
         reg.create("policy", "buggy")
 
 
-def test_downstream_plugin_installs_lists_and_runs(tmp_path):
-    """pip-installs examples/custom_incentive into this environment, then uninstalls it."""
-    example = ROOT / "examples" / "custom_incentive"
-    pip = [
-        sys.executable,
-        "-m",
-        "pip",
-        "install",
-        "--quiet",
-        "--no-deps",
-        "--no-build-isolation",
-        str(example),
-    ]
-    subprocess.run(pip, check=True, capture_output=True)
-    try:
-        listed = json.loads(_cli("plugins", "--json").stdout)
-        row = next(r for r in listed if r["name"] == "nearest")
-        assert (row["kind"], row["package"], row["version"]) == (
-            "incentive",
-            "mrta-nearest-incentive",
-            "0.1.0",
-        )
-        out = _cli("run", "--allocator", "nearest", "--tasks", "30", "--robots", "4", "--json")
-        assert out.returncode == 0, out.stderr
-        result = json.loads(out.stdout)
-        assert result["allocator"] == "nearest" and 0 < result["completion_rate"] <= 1
-    finally:
-        subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "pip",
-                "uninstall",
-                "--yes",
-                "--quiet",
-                "mrta-nearest-incentive",
-            ],
-            check=False,
+def _tree_and_environment(example: Path) -> tuple[str, list[tuple[str, int]], list[str]]:
+    """What the downstream-plugin test must leave as it found it: ``git status`` of examples/
+    (ignored files included), the files under ``example``, this environment's packages."""
+    git = ""
+    if shutil.which("git") and (ROOT / ".git").exists():
+        status = ["status", "--porcelain", "--ignored", "--untracked-files=all", "--", "examples/"]
+        git = subprocess.run(
+            ["git", "--no-optional-locks", *status],
+            cwd=ROOT,
             capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+    files = sorted(
+        (str(p.relative_to(example)), p.stat().st_size) for p in example.rglob("*") if p.is_file()
+    )
+    installed = sorted(f"{d.metadata['Name']}=={d.version}" for d in metadata.distributions())
+    return git, files, installed
+
+
+def test_downstream_plugin_installs_lists_and_runs(tmp_path):
+    """pip-installs a copy of examples/custom_incentive into a throw-away venv in tmp_path, lists
+    and runs it there and runs the example's own tests (mrta's checkers): this environment, the
+    user's own copy of the plugin and the tree stay exactly as they were, and tests listing
+    plugins in parallel (-n 2) never see it. Nothing is downloaded."""
+    example = ROOT / "examples" / "custom_incentive"
+    before = _tree_and_environment(example)
+    source = tmp_path / "custom_incentive"  # setuptools builds in the source tree: a copy
+    shutil.copytree(
+        example, source, ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__")
+    )
+    venv = tmp_path / "venv"
+    subprocess.run(
+        [sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(venv)],
+        check=True,
+        capture_output=True,
+    )
+    python = str(venv / ("Scripts/python.exe" if os.name == "nt" else "bin/python"))
+    purelib = subprocess.run(
+        [python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    # --system-site-packages reaches the base interpreter's packages only; when this is itself
+    # a venv, its site-packages (editable mrta, pip, setuptools) come in after the new venv's.
+    Path(purelib, "_mrta_test_outer.pth").write_text(
+        "import site; " + "; ".join(f"site.addsitedir({p!r})" for p in site.getsitepackages())
+    )
+    env = {k: v for k, v in os.environ.items() if k != "MRTA_LOAD_PLUGINS"}
+    env |= {"PIP_DISABLE_PIP_VERSION_CHECK": "1", "PIP_NO_INPUT": "1"}
+
+    def run(*args):
+        return subprocess.run(
+            [python, *args], cwd=tmp_path, env=env, capture_output=True, text=True, check=False
         )
+
+    pip = ["--no-deps", "--no-build-isolation", "--no-index", "--no-cache-dir", "--quiet"]
+    out = run("-m", "pip", "install", *pip, str(source))
+    assert out.returncode == 0, out.stderr
+    out = run("-m", "mrta.cli", "plugins", "--json")
+    assert out.returncode == 0, out.stderr
+    row = next(r for r in json.loads(out.stdout) if r["name"] == "nearest")
+    assert (row["kind"], row["package"], row["version"]) == (
+        "incentive",
+        "mrta-nearest-incentive",
+        "0.1.0",
+    )
+    out = run("-m", "mrta.cli", "run", "--allocator", "nearest", "--tasks", "30", "--json")
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert result["allocator"] == "nearest" and 0 < result["completion_rate"] <= 1
+    out = run("-m", "pytest", "-q", "-p", "no:cacheprovider", str(source / "tests"))
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "3 passed" in out.stdout
+    assert _tree_and_environment(example) == before

@@ -14,12 +14,12 @@ pytest.importorskip("stable_baselines3")
 
 from mrta import Allocator
 from mrta.cli import main
-from mrta.nn.bigcam import BiGCAMNet
-from mrta.nn.capam import CapAMNet
 from mrta.rl import train as training
 from mrta.rl.checkpoint import load_checkpoint, load_network
 from mrta.rl.envs import TrainingEnv
 from mrta.rl.expert import collect_expert_states, warm_start
+from mrta_plugins.bigcam.network import BiGCAMNet
+from mrta_plugins.capam.network import CapAMNet
 
 TINY = {"hidden": 8, "layers": 1, "powers": 2, "hops": 1, "heads": 2}
 
@@ -243,6 +243,9 @@ def test_config_errors_name_the_option(tmp_path: Path) -> None:
         ({"model": "gpt"}, "model"),
         ({"exploration": "x"}, "exploration"),
         ({"gamma": 1.5}, "gamma"),
+        ({"n_envs": 10**6}, "n_envs: 1000000 must be at most 256"),
+        ({"tasks": 10**7}, "tasks: 10000000 must be at most"),
+        ({"arch": [1, 2]}, "arch"),
     ]:
         with pytest.raises(ValueError, match=name):
             tiny_config(change.pop("model", "capam"), tmp_path, **change).validate()
@@ -261,7 +264,61 @@ def test_warm_start_agrees_with_the_expert(cls: type, expert_data) -> None:
     # and at least 0.25; the full-size fit of `--init-from-expert` reaches ~0.6).
     torch.manual_seed(0)
     net = cls(hidden=32, heads=4)
-    report = warm_start(net, expert_data, epochs=6, lr=3e-3, seed=0)
+    report = warm_start(net, expert_data, model=net.kind, epochs=6, lr=3e-3, seed=0)
     assert report["heldout_episodes"] == 3 and report["fit_states"] > 0
     assert report["agreement"] >= max(0.25, 2 * report["agreement_random"]), report
     assert 0 <= report["agreement_exact"] <= report["agreement"]
+
+
+def test_sizes_read_from_config_json_are_bounded_before_allocating(tmp_path: Path) -> None:
+    # A rollout buffer that could never fit is refused before the envs or buffers exist.
+    with pytest.raises(ValueError, match=r"memory: .* needs about .* GiB .*refused before"):
+        tiny_config("capam", tmp_path, steps=10**9, n_steps=10**9).validate()
+    need = tiny_config("bigcam", tmp_path).memory_bytes()
+    more = tiny_config("bigcam", tmp_path, init_from_expert=True).memory_bytes()
+    assert 0 < need < more  # the expert's states count too
+
+
+def test_resume_falls_back_to_the_previous_checkpoint_and_checks_config_json(
+    tmp_path: Path,
+) -> None:
+    import json
+    import shutil
+
+    out = tmp_path / "run"
+    done = training.train(
+        tiny_config("capam", out, steps=256, checkpoint_every=128, milestones=()),
+        progress=False,
+        log=lambda s: None,
+    )
+    names = [p.name for p in done.checkpoints]
+    assert names == [training.CHECKPOINT_NAME.format(s) for s in (128, 256)]
+
+    # config.json asking for a huge network: refused before anything is built.
+    hostile = tmp_path / "hostile"
+    shutil.copytree(out, hostile)
+    saved = json.loads((hostile / "config.json").read_text())
+    saved["config"]["arch"]["hidden"] = 2**20
+    (hostile / "config.json").write_text(json.dumps(saved))
+    with pytest.raises(ValueError, match="hidden = 1048576 must be an integer from 1 to 4096"):
+        training.resume(hostile, steps=384, progress=False, log=lambda s: None)
+
+    # The latest checkpoint corrupt (cut short): resume says so and continues from the one
+    # before, redoing its steps.
+    latest = out / "checkpoints" / names[-1]
+    latest.write_bytes(latest.read_bytes()[:1000])
+    logs: list[str] = []
+    resumed = training.resume(out, steps=384, progress=False, log=logs.append)
+    assert resumed.steps == 384 and not resumed.interrupted
+    assert any(f"cannot use {names[-1]}" in line for line in logs), logs
+    assert any(f"falling back to the previous checkpoint {names[0]}" in line for line in logs)
+    assert any("resuming" in line and "at step 128" in line for line in logs), logs
+    assert load_checkpoint(latest).resume["num_timesteps"] == 256  # rewritten, readable again
+    rows = training.read_curve(out / "curve.csv")
+    assert [r["timesteps"] for r in rows] == [128, 256, 384]
+
+    # Nothing usable at all: one error listing why each was refused.
+    for path in (out / "checkpoints").glob("*.pt"):
+        path.write_bytes(b"junk")
+    with pytest.raises(ValueError, match=r"no usable checkpoint .*\(3 tried\)"):
+        training.resume(out, steps=512, progress=False, log=lambda s: None)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import stat
 
 import numpy as np
 import pytest
@@ -74,7 +76,7 @@ BAD = [
     ("robots.speed", True, r"robots\.speed: True must be a number"),
     ("tasks.demand", [1, 2, 3], r"tasks\.demand: has 3 values but tasks\.x has 4"),
     ("tasks.y", [0.1, 0.2], r"tasks\.y: has 2 values but tasks\.x has 4"),
-    ("format", "mrta-scenario/2", r"format: 'mrta-scenario/2' is not supported"),
+    ("format", "mrta-scenario/3", r"format: 'mrta-scenario/3' is not supported"),
     ("tasks.x", "abc", r"tasks\.x: 'abc' must be a list of numbers"),
     ("tasks.x", [], r"tasks\.y: has 4 values but tasks\.x has 0"),
     ("depot", [1, 2, 3], r"depot: \[1, 2, 3\] must be \[x, y\]"),
@@ -132,3 +134,36 @@ def test_arrays_are_read_only():
     s = generate_scenario(5, 1, seed=0)
     with pytest.raises(ValueError):
         s.demand[0] = 3
+
+
+def test_a_key_given_twice_is_refused(tmp_path):
+    text = json.dumps(_valid())
+    path = tmp_path / "dup.json"
+    # JSON parsers keep the last of two "deadline" lists silently: mrta refuses the file.
+    path.write_text(text.replace('"deadline": [', '"deadline": [1, 1, 1, 1], "deadline": [', 1))
+    with pytest.raises(ValueError, match=r"dup\.json: duplicate key 'deadline'"):
+        Scenario.load(path)
+
+
+def test_special_files_are_refused_in_a_scenario_folder(tmp_path):
+    generate_scenario(4, 2, seed=0).save(tmp_path / "a.json")
+    (tmp_path / "b.json").mkdir()
+    with pytest.raises(ValueError, match=r"b\.json: is a directory, not a regular file"):
+        load_scenarios(tmp_path)
+    (tmp_path / "b.json").rmdir()
+    try:  # a device node like /dev/null, made here (never the real /dev)
+        os.mknod(tmp_path / "c.json", stat.S_IFCHR | 0o666, os.makedev(1, 3))
+    except (AttributeError, OSError) as exc:
+        pytest.skip(f"cannot make a device node here ({exc})")
+    with pytest.raises(ValueError, match=r"c\.json: is a character device, not a regular file"):
+        load_scenarios(tmp_path)
+
+
+def test_a_symlinked_scenario_is_read_and_written_through(tmp_path):
+    real = generate_scenario(4, 2, seed=1).save(tmp_path / "real.json")
+    link = tmp_path / "link.json"
+    link.symlink_to(real)
+    assert Scenario.load(link) == Scenario.load(real)
+    other = generate_scenario(5, 2, seed=2)
+    other.save(link)
+    assert link.is_symlink() and Scenario.load(real) == other

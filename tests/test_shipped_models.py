@@ -6,10 +6,9 @@ import pytest
 
 pytest.importorskip("torch")
 
-from tracecheck import check_trace
-
 from mrta import Allocator, generate_scenario
 from mrta.rl.checkpoint import load_checkpoint, shipped_models
+from mrta.testing import check_trace
 
 
 @pytest.mark.parametrize("name", ["bigcam", "capam"])

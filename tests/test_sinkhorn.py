@@ -9,7 +9,7 @@ pytest.importorskip("ot")
 
 import itertools
 
-from mrta import Allocator, CollectiveTransport, generate_scenario
+from mrta import Allocator, generate_scenario
 from mrta.analysis.sinkhorn import (
     expert_states,
     matrix_divergence,
@@ -17,22 +17,15 @@ from mrta.analysis.sinkhorn import (
 )
 
 
-def _state():
-    problem = CollectiveTransport()
-    state = problem.reset(generate_scenario(50, 6, seed=0))
-    problem.next_robot(state)
-    return state
-
-
-def test_identical_matrices_are_about_zero():
-    state = _state()
+def test_identical_matrices_are_about_zero(first_decision):
+    state = first_decision(generate_scenario(50, 6, seed=0))
     w = Allocator("bigmrta").weights(state).copy()
     assert matrix_divergence(state, w, w) == pytest.approx(0.0, abs=1e-9)
     assert matrix_divergence(state, 7.0 * w, w) == pytest.approx(0.0, abs=1e-9)  # scale-free
 
 
-def test_divergence_grows_with_the_perturbation():
-    state = _state()
+def test_divergence_grows_with_the_perturbation(first_decision):
+    state = first_decision(generate_scenario(50, 6, seed=0))
     w = Allocator("bigmrta").weights(state).copy()
     noise = np.random.default_rng(0).uniform(0, 1, w.shape) * state.feasible
     values = [

@@ -113,8 +113,9 @@ def matrix_divergences(
 ) -> list[float | None]:
     """``matrix_divergence`` of several matrices against one expert matrix (its self-term
     and the ground cost computed once)."""
-    edges = np.nonzero(state.feasible)
-    if edges[0].size == 0:
+    robots, tasks = np.nonzero(state.feasible)
+    edges = (robots, tasks)
+    if robots.size == 0:
         return [None] * len(learned)
     cost = edge_cost(state, edges)
     b = np.asarray(expert)[edges]
@@ -135,13 +136,14 @@ def expert_states(
     while count < n_states:
         state = problem.reset(generate_scenario(n_tasks, n_robots, seed + k))
         k += 1
-        while count < n_states and (robot := problem.next_robot(state)) is not None:
-            if problem.has_choice(state, robot):
+        for robot, has_choice in problem.decisions(state):
+            if count >= n_states:
+                break
+            action = 0
+            if has_choice:
                 yield state
                 count += 1
                 action = expert.decide(state, robot)
-            else:
-                action = 0
             problem.step(state, robot, action)
 
 
@@ -154,6 +156,7 @@ class CheckpointDivergence:
     mean: float
     std: float
     states: int
+    incentive: str = ""
 
 
 def checkpoint_steps(path: Path) -> int:
@@ -170,6 +173,13 @@ def checkpoint_steps(path: Path) -> int:
     if match is None:
         raise ValueError(f"{path}: cannot tell its training steps")
     return int(match.group(1))
+
+
+def checkpoint_model(path: Path) -> str:
+    """The learned model a checkpoint holds (its metadata's ``model``)."""
+    from mrta.rl.checkpoint import load_checkpoint
+
+    return load_checkpoint(path).model
 
 
 def find_checkpoints(folder: str | os.PathLike[str]) -> list[Path]:
@@ -193,15 +203,23 @@ def analyze(
     reg: float = REG,
     n_tasks: int = 50,
     n_robots: int = 6,
-    incentive: str = "bigcam",
+    incentive: str | None = None,
     progress: bool = True,
 ) -> list[CheckpointDivergence]:
     """Average divergence between each checkpoint's weights and the expert's over the same
-    ``n_states`` states (one pass over the states, every checkpoint at each)."""
+    ``n_states`` states (one pass over the states, every checkpoint at each).
+
+    ``incentive``: the registered incentive that plays the checkpoints (default: the learned
+    model the first checkpoint names, which registers an incentive of the same name).
+    """
     from mrta import plugins
     from mrta.allocator import Allocator
     from mrta.progress import progress as progress_report
 
+    if not checkpoints:
+        raise ValueError("checkpoints: none given")
+    if incentive is None:
+        incentive = checkpoint_model(Path(checkpoints[0]))
     expert = Allocator("bigmrta")
     models = [plugins.create("incentive", incentive, checkpoint=str(p)) for p in checkpoints]
     rng = np.random.default_rng(seed)
@@ -222,7 +240,7 @@ def analyze(
                 values[k].append(value)
     return [
         CheckpointDivergence(
-            str(p), checkpoint_steps(p), float(np.mean(v)), float(np.std(v)), len(v)
+            str(p), checkpoint_steps(p), float(np.mean(v)), float(np.std(v)), len(v), incentive
         )
         for p, v in zip(checkpoints, values, strict=False)
     ]
@@ -251,7 +269,8 @@ def plot(results: Sequence[CheckpointDivergence], path: str | os.PathLike[str]) 
     ax.set_xscale("log")
     ax.set_xlabel("training steps")
     ax.set_ylabel("average Sinkhorn divergence (km)")
-    ax.set_title(f"BiG-CAM vs BiG-MRTA weights over {results[0].states if results else 0} states")
+    name = (results[0].incentive if results else "") or "learned"
+    ax.set_title(f"{name} vs BiG-MRTA weights over {results[0].states if results else 0} states")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     out = Path(path)

@@ -1,45 +1,81 @@
 """``run_benchmark``: the paper's evaluation (docs/evaluation.md) for a set of allocators.
 
-Steps: resolve the allocators (each is built once here to check it can be); load or write the
+Steps: check ``--out`` (writable; its saved rows are not replaced without ``overwrite``);
+resolve the allocators (each is built once here to check it can be); load or write the
 scenario sets (:mod:`mrta.bench.grid`); play every scenario x allocator job not already in
-``results.csv`` (``resume``) on a backend (:mod:`mrta.bench.runner`), saving the CSV atomically
-as rows arrive; then write ``summary.json``, ``report.md`` and the PNG plots.
+``results.csv`` (``resume``, which refuses rows saved under other settings) on a backend
+(:mod:`mrta.bench.runner`), saving the CSV atomically as rows arrive; then write
+``summary.json``, ``report.md`` and the PNG plots.
 
 Output folder::
 
     results.csv                 one row per scenario x allocator (mrta.bench.results)
+    run.json                    mrta-benchmark-run/1: the settings the rows were made with
     summary.json                mrta-benchmark/1: configuration, statistics, tests, timings
     report.md                   the tables, with the plots linked
     completion_boxplot.png      % completion per method at each size (paper's Fig. 4 layout)
     decision_time.png           decision time vs bigraph size, log axes, with the paper's
+
+Ctrl-C while episodes run: the first starts no new episode, saves the rows done and waits for
+the running episodes (their rows are saved too); the second stops at once (workers killed, rows
+saved). Either way :class:`BenchmarkInterrupted` is raised and no worker process is left.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
+import signal
 import sys
+import threading
 import time
 import warnings
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
+from contextlib import suppress
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
+from tqdm import tqdm
+
 from mrta import plugins
+from mrta.bench import paper
 from mrta.bench import plots as _plots
 from mrta.bench import report as _report
 from mrta.bench import stats as _stats
 from mrta.bench.grid import PAPER_COUNT, PAPER_SIZES, Size, scenario_set
 from mrta.bench.results import read_rows, write_rows
-from mrta.bench.runner import BACKENDS, Job, build_allocator, default_workers, execute
-from mrta.files import atomic_write, write_json
-from mrta.progress import Progress, progress
+from mrta.bench.runner import (
+    BACKENDS,
+    Execution,
+    Job,
+    JobError,
+    allocator_plugins,
+    build_allocator,
+    default_workers,
+    execute,
+    options_json,
+)
+from mrta.files import atomic_write, check_writable_dir, read_json, write_json
 
 SUMMARY_FORMAT = "mrta-benchmark/1"
-#: The paper's methods, in its order: default allocators are listed in this order first.
-PAPER_ORDER = ("bigcam", "bigmrta", "capam", "feasrnd")
+#: The format of ``run.json``, the settings of the rows in ``results.csv``.
+RUN_FORMAT = "mrta-benchmark-run/1"
+#: Settings that ``--resume`` requires to be those of the saved run.
+RESUME_SETTINGS = ("sizes", "count", "allocators", "options", "scenarios", "seed", "plugins")
+#: The files a benchmark writes in its output folder (``overwrite`` removes them first).
+OUTPUT_FILES = (
+    "results.csv",
+    "run.json",
+    "summary.json",
+    "report.md",
+    "completion_boxplot.png",
+    "decision_time.png",
+)
 #: Seconds between two saves of results.csv while jobs run (and at every interrupt or end).
 SAVE_EVERY_S = 2.0
 
@@ -59,16 +95,23 @@ class BenchmarkConfig:
     Attributes:
         sizes: problem sizes (default: the paper's eight).
         count: scenarios per size (paper: 100).
-        allocators: names to run; None = every installed incentive and policy, skipping (with
-            a warning) those that cannot be built. A named one that cannot be built is an error.
-        options: allocator name -> options for ``Allocator(name, **options)``.
+        allocators: names to run; None = every installed incentive and policy (built-ins
+            first), skipping (with a warning) those that cannot be built. A named one that
+            cannot be built is an error.
+        options: allocator name -> options for ``Allocator(name, **options)`` (typed values;
+            the command line parses them with ``plugins.registry().parse_options``).
         scenarios: the folder of scenario sets (written once, reused).
         out: the output folder.
         seed: scenario k of every size has seed ``seed + k``.
         backend: ``serial``, ``process`` or ``ray``.
         workers: parallel workers (default: every core).
         address: Ray cluster address (``ray`` backend; default: a local instance).
-        resume: keep the rows of an existing ``results.csv`` and play only the others.
+        resume: keep the rows of an existing ``results.csv`` and play only the others; refused
+            when ``run.json`` says they were made with other settings (:data:`RESUME_SETTINGS`).
+        overwrite: replace the rows of an existing ``results.csv`` (without it, and without
+            ``resume``, a folder holding saved rows is refused).
+        episode_timeout: seconds an episode may play (None: no limit); one that runs longer
+            gets a row with status ``timeout``.
         progress: show a progress bar (stderr).
         command: the command line, written into the report.
     """
@@ -84,6 +127,8 @@ class BenchmarkConfig:
     workers: int | None = None
     address: str | None = None
     resume: bool = False
+    overwrite: bool = False
+    episode_timeout: float | None = None
     progress: bool = True
     command: str = ""
 
@@ -102,19 +147,34 @@ class BenchmarkResult:
     files: dict[str, Path]
     wall_time_s: float
     episodes_run: int
+    labels: dict[str, str] = field(default_factory=dict)
+    timeouts: list[dict[str, Any]] = field(default_factory=list)
 
     def tables(self) -> str:
-        """The stdout tables (mean completion, paired tests, Table I layout)."""
+        """The full tables (mean completion, every paired test, Table I layout)."""
         return _report.stdout_tables(
-            self.completion, self.tests, self.timing, self.sizes, self.allocators
+            self.completion, self.tests, self.timing, self.sizes, self.allocators, self.labels
+        )
+
+    def summary(self) -> str:
+        """What ``mrta benchmark`` prints: the compact summary, pointing at report.md."""
+        return _report.terminal_summary(
+            self.completion,
+            self.tests,
+            self.timing,
+            self.sizes,
+            self.allocators,
+            self.labels,
+            timeouts=self.timeouts,
+            report=str(self.files.get("report", "")),
         )
 
 
 def installed_allocators() -> list[str]:
-    """Every installed incentive and policy name: the paper's first, in its order."""
+    """Every installed incentive and policy name: the built-ins first, each group by name."""
     reg = plugins.registry()
-    names = set(reg.entries["incentive"]) | set(reg.entries["policy"])
-    return [n for n in PAPER_ORDER if n in names] + sorted(names - set(PAPER_ORDER))
+    entries = {**reg.entries["policy"], **reg.entries["incentive"]}
+    return sorted(entries, key=lambda name: (not entries[name].builtin, name))
 
 
 def resolve_allocators(
@@ -128,7 +188,7 @@ def resolve_allocators(
     are skipped (``warn`` gets one line each); a requested one that fails is a ValueError.
     """
     explicit = requested is not None
-    names = list(dict.fromkeys(requested)) if explicit else installed_allocators()
+    names = list(dict.fromkeys(requested)) if requested is not None else installed_allocators()
     unknown = sorted(set(options) - set(names))
     if unknown:
         raise ValueError(
@@ -140,7 +200,7 @@ def resolve_allocators(
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                build_allocator(name, json.dumps(dict(options.get(name, {})), sort_keys=True))
+                build_allocator(name, options_json(options.get(name, {})))
         except Exception as exc:
             why = f"{type(exc).__name__}: {exc}" if not isinstance(exc, ValueError) else str(exc)
             if explicit:
@@ -159,6 +219,23 @@ def resolve_allocators(
     return keep, skipped
 
 
+def allocator_label(name: str, options: str = "{}") -> str:
+    """How reports name an allocator: its plugin's ``label`` (the class attribute of its
+    incentive or policy, e.g. ``"BiG-MRTA"``), else its registry name."""
+    allocator = build_allocator(name, options)
+    part = allocator.policy if allocator.policy is not None else allocator.incentive
+    text = getattr(part, "label", None)
+    return text.strip() if isinstance(text, str) and text.strip() else name
+
+
+def allocator_labels(allocators: Sequence[str], options: Mapping[str, str]) -> dict[str, str]:
+    """:func:`allocator_label` of each (``options``: name -> JSON text); labels that two
+    allocators share get the registry name appended, ``"BiG-CAM [bigcam]"``."""
+    labels = {m: allocator_label(m, options.get(m, "{}")) for m in allocators}
+    counts = Counter(labels.values())
+    return {m: f"{text} [{m}]" if counts[text] > 1 else text for m, text in labels.items()}
+
+
 def _machine() -> str:
     """CPU model, cores and Python version, for the report."""
     cpu = platform.processor() or platform.machine()
@@ -172,29 +249,182 @@ def _machine() -> str:
     return f"{cpu}, {default_workers()} cores, Python {platform.python_version()}"
 
 
+def run_settings(
+    config: BenchmarkConfig,
+    sizes: Sequence[Size],
+    allocators: Sequence[str],
+    options: Mapping[str, str],
+    played: Mapping[str, str],
+) -> dict[str, Any]:
+    """The ``run.json`` object: what the rows of ``results.csv`` depend on.
+
+    ``options``: allocator -> options as JSON text; ``played``: allocator -> its ``plugins``
+    cell (kind, name, package and version of every part).
+    """
+    return {
+        "format": RUN_FORMAT,
+        "sizes": [s.label for s in sizes],
+        "count": config.count,
+        "allocators": list(allocators),
+        "options": {m: json.loads(options[m]) for m in allocators},
+        "scenarios": str(Path(config.scenarios).resolve()),
+        "seed": config.seed,
+        "plugins": {m: played[m] for m in allocators},
+        "episode_timeout_s": config.episode_timeout,
+    }
+
+
+def read_settings(path: Path) -> dict[str, Any] | None:
+    """The settings in ``run.json`` (None if there is none); ValueError if it is not one."""
+    if not path.exists() and not path.is_symlink():
+        return None
+    data = read_json(path)
+    if not isinstance(data, dict) or data.get("format") != RUN_FORMAT:
+        raise ValueError(f"{path}: is not a {RUN_FORMAT} file")
+    return data
+
+
+def settings_differences(saved: Mapping[str, Any], now: Mapping[str, Any]) -> list[str]:
+    """One line per setting of :data:`RESUME_SETTINGS` that differs: ``"seed: 0 there, 9 now"``."""
+    out = []
+    for key in RESUME_SETTINGS:
+        if saved.get(key) != now.get(key):
+            there = json.dumps(saved.get(key), sort_keys=True)
+            here = json.dumps(now.get(key), sort_keys=True)
+            out.append(f"{key}: {there} there, {here} now")
+    return out
+
+
+def _stderr_now(text: str) -> None:
+    """One line on stderr, written straight to the file descriptor (safe in a signal handler,
+    where a buffered write could be re-entered)."""
+    line = f"\nmrta benchmark: {text}\n"
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):
+        print(line, end="", file=sys.stderr)
+        return
+    with suppress(OSError):
+        os.write(fd, line.encode("utf-8", "replace"))
+
+
+class _Interrupts:
+    """SIGINT while installed (main thread only): the first stops handing out episodes and
+    says how many still run; the second, while ``armed``, raises KeyboardInterrupt; later ones
+    (while cleaning up) are ignored."""
+
+    def __init__(self, execution: Execution, notify: Callable[[str], None]) -> None:
+        self.execution, self.notify = execution, notify
+        self.count = 0
+        self.armed = True
+        self._previous: Any = None
+        self._installed = False
+
+    def __enter__(self) -> _Interrupts:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+            self._installed = True
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._installed:
+            previous = self._previous if self._previous is not None else signal.SIG_DFL
+            signal.signal(signal.SIGINT, previous)
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        self.count += 1
+        if self.count == 1:
+            self.execution.stop()
+            n = self.execution.running
+            self.notify(
+                f"interrupted: starting no new episode, waiting for {n} running "
+                f"episode{'' if n == 1 else 's'} (Ctrl-C again to stop at once)"
+            )
+        elif self.armed:
+            self.armed = False
+            raise KeyboardInterrupt
+
+
+def _check_timeout(value: float | None) -> None:
+    if value is not None and (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or value <= 0
+    ):
+        raise ValueError(f"episode_timeout: {value!r} must be a number of seconds > 0")
+
+
+def _saved_rows(csv_path: Path) -> list[dict[str, Any]]:
+    """The rows of an existing results.csv ([] if there is none)."""
+    if not csv_path.exists() and not csv_path.is_symlink():
+        return []
+    try:
+        return read_rows(csv_path)
+    except ValueError as exc:
+        raise ValueError(f"{exc} (--overwrite replaces it, or choose another --out)") from None
+
+
 def run_benchmark(
     config: BenchmarkConfig, *, echo: Callable[[str], None] | None = None
 ) -> BenchmarkResult:
     """Run the benchmark of ``config``; returns its rows and statistics, files written.
 
     ``echo`` receives the progress lines (default: print to stderr). Ctrl-C saves the rows done
-    and raises BenchmarkInterrupted; an episode that fails raises JobError after saving.
+    and raises BenchmarkInterrupted (see the module docstring); an episode that fails raises
+    JobError after saving. Refuses (ValueError) an ``out`` holding rows unless ``resume`` or
+    ``overwrite``, and a ``resume`` whose settings are not the saved run's.
     """
 
     def _stderr(text: str) -> None:
         print(f"mrta benchmark: {text}", file=sys.stderr)
 
     say = echo or _stderr
+    notify = echo or _stderr_now
     started = time.perf_counter()
     if config.backend not in BACKENDS:
         raise ValueError(f"backend: {config.backend!r} is not one of {', '.join(BACKENDS)}")
     sizes = list(dict.fromkeys(config.sizes))
     if not sizes:
         raise ValueError("sizes: at least one size is needed")
-    allocators, skipped = resolve_allocators(config.allocators, config.options, say)
-    options = {m: json.dumps(dict(config.options.get(m, {})), sort_keys=True) for m in allocators}
+    if config.resume and config.overwrite:
+        raise ValueError(
+            "resume and overwrite: choose one (continue the saved rows, or replace them)"
+        )
+    _check_timeout(config.episode_timeout)
     out = Path(config.out)
-    csv_path = out / "results.csv"
+    check_writable_dir(out)
+    csv_path, run_path = out / "results.csv", out / "run.json"
+    saved = _saved_rows(csv_path)
+    if saved and not config.resume and not config.overwrite:
+        raise ValueError(
+            f"{csv_path}: holds {len(saved)} rows of an earlier benchmark; --resume continues "
+            "it (with the same settings), --overwrite replaces it, or choose another --out"
+        )
+    allocators, skipped = resolve_allocators(config.allocators, config.options, say)
+    options = {m: options_json(config.options.get(m, {})) for m in allocators}
+    labels = allocator_labels(allocators, options)
+    settings = run_settings(
+        config,
+        sizes,
+        allocators,
+        options,
+        {m: allocator_plugins(m, options[m]) for m in allocators},
+    )
+    replay_timeouts = False
+    if config.resume and saved:
+        previous = read_settings(run_path)
+        if previous is None:
+            say(f"resuming without {run_path} (an older run): checking the saved rows only")
+        else:
+            differences = settings_differences(previous, settings)
+            if differences:
+                raise ValueError(
+                    f"{run_path}: --resume continues the run saved there, made with other "
+                    f"settings ({'; '.join(differences)}); resume with its settings, "
+                    "--overwrite to replace its rows, or choose another --out"
+                )
+            replay_timeouts = previous.get("episode_timeout_s") != config.episode_timeout
 
     # Scenario sets, and the jobs in their final (CSV) order: size, scenario, allocator.
     jobs: list[Job] = []
@@ -213,8 +443,8 @@ def run_benchmark(
     position = {job.key: n for n, job in enumerate(jobs)}
 
     rows: dict[tuple[str, str, str], dict[str, Any]] = {}
-    if config.resume and csv_path.exists():
-        for row in read_rows(csv_path):
+    if config.resume and saved:
+        for row in saved:
             key = (row["size"], row["scenario"], row["allocator"])
             if key not in position:
                 raise ValueError(
@@ -228,8 +458,25 @@ def run_benchmark(
                     f"{row['episode_seed']}, this benchmark uses "
                     f"{jobs[position[key]].seed} (another --seed?)"
                 )
+            if replay_timeouts and row["status"] == "timeout":
+                continue
             rows[key] = row
-        say(f"resuming: {len(rows)} of {len(jobs)} rows already in {csv_path}")
+        replayed = len(saved) - len(rows)
+        say(
+            f"resuming: {len(rows)} of {len(jobs)} rows already in {csv_path}"
+            + (
+                f"; playing again the {replayed} stopped by another episode time limit"
+                if replayed
+                else ""
+            )
+        )
+    if saved and config.overwrite:
+        for name in OUTPUT_FILES:
+            target = out / name
+            if target.is_file() or target.is_symlink():
+                target.unlink()
+        say(f"overwriting the {len(saved)} rows of {csv_path}")
+    write_json(run_path, settings, indent=1)
 
     # Play scenario by scenario across sizes, so the progress bar's rate (and ETA) is steady.
     todo = [order[k] for k in sorted(order) if order[k].key not in rows]
@@ -238,55 +485,78 @@ def run_benchmark(
     def save() -> None:
         write_rows(csv_path, [rows[k] for k in sorted(rows, key=position.__getitem__)])
 
+    save()  # the CSV now matches run.json, whatever happens next
     workers = config.workers or default_workers()
-    bar: Progress[Any] = progress(
+    bar = tqdm(
         total=len(jobs),
         initial=reused,
         unit="episode",
         desc="benchmark",
         disable=not config.progress,
+        dynamic_ncols=True,
         file=sys.stderr,
     )
     last_save = time.monotonic()
     run_started = time.perf_counter()
+    interrupted = False
     try:
-        if todo:
-            results = execute(todo, config.backend, workers, config.address)
-            try:
-                for row in results:
-                    rows[(row["size"], row["scenario"], row["allocator"])] = row
-                    bar.update(1)
-                    if time.monotonic() - last_save >= SAVE_EVERY_S:
-                        save()
-                        last_save = time.monotonic()
-            finally:
-                close = getattr(results, "close", None)
-                if close is not None:
-                    close()
-    except KeyboardInterrupt:
-        bar.close()
-        save()
-        raise BenchmarkInterrupted(csv_path, len(rows), len(jobs)) from None
+        execution = execute(
+            todo, config.backend, workers, config.address, timeout=config.episode_timeout
+        )
     except BaseException:
         bar.close()
-        save()
         raise
-    bar.close()
-    save()
+    try:
+        with _Interrupts(execution, notify) as interrupts:
+            try:
+                saved_at_stop, dirty = False, False
+                while not execution.finished:
+                    done = execution.poll()
+                    for row in done:
+                        rows[(row["size"], row["scenario"], row["allocator"])] = row
+                        bar.update(1)
+                    dirty = dirty or bool(done)
+                    if interrupts.count and not saved_at_stop:
+                        save()
+                        saved_at_stop, dirty, last_save = True, False, time.monotonic()
+                    elif dirty and time.monotonic() - last_save >= SAVE_EVERY_S:
+                        save()
+                        dirty, last_save = False, time.monotonic()
+            except KeyboardInterrupt:
+                interrupted = True
+            finally:
+                interrupts.armed = False
+                execution.close()
+                bar.close()
+                save()
+    except JobError as exc:
+        raise JobError(f"{exc}; {len(rows)} rows saved in {csv_path} (--resume continues)") from exc
+    if interrupted or (interrupts.count and len(rows) < len(jobs)):
+        raise BenchmarkInterrupted(csv_path, len(rows), len(jobs))
     run_wall = time.perf_counter() - run_started
 
     ordered = [rows[k] for k in sorted(rows, key=position.__getitem__)]
-    labels = [s.label for s in sizes]
-    completion = _stats.completion_stats(ordered, labels, allocators)
-    tests = _stats.pairwise_tests(ordered, labels, allocators)
-    timing = _stats.timing_stats(ordered, labels, allocators)
-    names = {m: _report.label(m) for m in allocators}
-    files = {"csv": csv_path}
+    size_labels = [s.label for s in sizes]
+    completion = _stats.completion_stats(ordered, size_labels, allocators)
+    tests = _stats.pairwise_tests(ordered, size_labels, allocators)
+    timing = _stats.timing_stats(ordered, size_labels, allocators)
+    timeouts = _stats.timeouts(ordered, size_labels, allocators)
+    played: dict[str, dict[str, int]] = {m: {} for m in allocators}
+    for row in ordered:
+        cells = played[row["allocator"]]
+        cells[row["plugins"]] = cells.get(row["plugins"], 0) + 1
+    for m, cells in played.items():
+        if len(cells) > 1:
+            say(
+                f"warning: the rows of {m!r} were made by different plugins or versions: "
+                + "; ".join(f"[{k or 'not recorded'}] ({n} rows)" for k, n in cells.items())
+            )
+    files = {"csv": csv_path, "run": run_path}
     files["boxplot"] = _plots.completion_boxplots(
-        ordered, sizes, allocators, out / "completion_boxplot.png", names
+        ordered, sizes, allocators, out / "completion_boxplot.png", labels
     )
     files["time_plot"] = _plots.decision_time_plot(
-        timing, sizes, allocators, out / "decision_time.png", _report.PAPER_TABLE_I, names
+        timing, sizes, allocators, out / "decision_time.png", labels
     )
     wall = time.perf_counter() - started
     info = {
@@ -300,6 +570,7 @@ def run_benchmark(
         "wall_time_s": wall,
         "episodes_run": len(todo),
         "episodes_reused": reused,
+        "episode_timeout_s": config.episode_timeout,
     }
     text = _report.report_markdown(
         completion=completion,
@@ -312,21 +583,27 @@ def run_benchmark(
             "% task completion per method and size": "completion_boxplot.png",
             "decision time vs bigraph size": "decision_time.png",
         },
+        labels=labels,
+        plugins=played,
+        timeouts=timeouts,
     )
     files["report"] = atomic_write(out / "report.md", lambda f: f.write(text))
     summary = {
         "format": SUMMARY_FORMAT,
         "config": {
-            "sizes": labels,
+            "sizes": size_labels,
             "count": config.count,
             "allocators": allocators,
-            "options": {m: dict(config.options.get(m, {})) for m in allocators},
+            "options": settings["options"],
             "scenarios": str(config.scenarios),
             "seed": config.seed,
             "backend": config.backend,
             "workers": workers,
             "address": config.address,
+            "episode_timeout_s": config.episode_timeout,
         },
+        "labels": labels,
+        "plugins": played,
         "skipped": skipped,
         "machine": _machine(),
         "wall_time_s": wall,
@@ -336,10 +613,8 @@ def run_benchmark(
         "completion": completion,
         "tests": tests,
         "timing": timing,
-        "paper_table_i": {
-            f"{k[0]}x{k[1]}": {m: {"total_s": v[0], "per_decision_s": v[1]} for m, v in row.items()}
-            for k, row in _report.PAPER_TABLE_I.items()
-        },
+        "timeouts": timeouts,
+        "paper_table_i": paper.as_json(),
         "files": {k: os.path.relpath(p, out) for k, p in files.items()},
     }
     files["summary"] = write_json(out / "summary.json", _report.clean_json(summary), indent=1)
@@ -354,4 +629,6 @@ def run_benchmark(
         files=files,
         wall_time_s=wall,
         episodes_run=len(todo),
+        labels=labels,
+        timeouts=timeouts,
     )

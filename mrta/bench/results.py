@@ -8,7 +8,13 @@ Columns (:data:`mrta.bench.runner.CSV_COLUMNS`): ``size`` (``"<N_T>x<N_R>"``), `
 ``n_robots``, ``scenario`` (file stem), ``allocator``, ``completion_rate`` (0..1),
 ``decisions`` (trace records), ``decision_time_total_s`` and ``decision_time_mean_s`` (seconds
 spent in the allocator over the episode, and per call), ``policy_calls`` (decisions the
-allocator was asked: a robot whose only option is the depot is not asked), ``episode_seed``.
+allocator was asked: a robot whose only option is the depot is not asked), ``episode_seed``,
+``status`` (``ok``, or ``timeout`` for an episode stopped by ``--episode-timeout``: its measured
+columns are empty) and ``plugins`` (the kind, name, package and version of every part that
+played, e.g. ``incentive bigmrta: mrta 0.1.0; matcher hungarian: mrta 0.1.0``).
+
+A file written before the last two columns existed (:data:`LEGACY_COLUMNS`) reads back with
+status ``ok`` and empty ``plugins``.
 """
 
 from __future__ import annotations
@@ -21,22 +27,29 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from mrta.bench.runner import CSV_COLUMNS
-from mrta.files import atomic_write
+from mrta.bench.runner import CSV_COLUMNS, MEASURED_COLUMNS, STATUSES
+from mrta.files import atomic_write, read_bytes
 
 _INT_COLUMNS = ("n_tasks", "n_robots", "decisions", "policy_calls", "episode_seed")
 _FLOAT_COLUMNS = ("completion_rate", "decision_time_total_s", "decision_time_mean_s")
+#: The header of files written before ``status`` and ``plugins`` were recorded.
+LEGACY_COLUMNS = CSV_COLUMNS[: CSV_COLUMNS.index("status")]
+
+
+def _cell(value: Any) -> Any:
+    if value is None:
+        return ""
+    return repr(value) if isinstance(value, float) else value
 
 
 def format_rows(rows: Iterable[dict[str, Any]]) -> str:
-    """The CSV text of ``rows`` (floats written with ``repr``: they read back exactly)."""
+    """The CSV text of ``rows`` (floats written with ``repr``: they read back exactly; None
+    as an empty cell)."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(CSV_COLUMNS)
     for row in rows:
-        writer.writerow(
-            [repr(row[c]) if isinstance(row[c], float) else row[c] for c in CSV_COLUMNS]
-        )
+        writer.writerow([_cell(row[c]) for c in CSV_COLUMNS])
     return buffer.getvalue()
 
 
@@ -47,15 +60,19 @@ def write_rows(path: str | os.PathLike[str], rows: Iterable[dict[str, Any]]) -> 
 
 
 def read_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
-    """Read a ``results.csv``; a wrong header or a bad value is a ValueError naming the line."""
+    """Read a ``results.csv``; a wrong header or a bad value is a ValueError naming the line.
+
+    Measured columns are None in a row whose status is not ``ok``.
+    """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read ({exc.strerror})") from None
+        text = read_bytes(path).decode("utf-8")
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: is not UTF-8 text, not a results.csv") from None
     reader = csv.reader(io.StringIO(text))
     header = next(reader, None)
-    if header is None or tuple(header) != CSV_COLUMNS:
+    columns = tuple(header) if header is not None else ()
+    if columns not in (CSV_COLUMNS, LEGACY_COLUMNS):
         raise ValueError(
             f"{path}: header {header!r} is not the results.csv header {','.join(CSV_COLUMNS)}"
         )
@@ -63,12 +80,19 @@ def read_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     for line, values in enumerate(reader, start=2):
         if not values:
             continue
-        if len(values) != len(CSV_COLUMNS):
+        if len(values) != len(columns):
+            raise ValueError(f"{path}, line {line}: {len(values)} values, expected {len(columns)}")
+        row: dict[str, Any] = dict(zip(columns, values, strict=True))
+        row.setdefault("status", "ok")
+        row.setdefault("plugins", "")
+        if row["status"] not in STATUSES:
             raise ValueError(
-                f"{path}, line {line}: {len(values)} values, expected {len(CSV_COLUMNS)}"
+                f"{path}, line {line}: status {row['status']!r} is not one of {', '.join(STATUSES)}"
             )
-        row: dict[str, Any] = dict(zip(CSV_COLUMNS, values, strict=False))
         for column in _INT_COLUMNS + _FLOAT_COLUMNS:
+            if row["status"] != "ok" and column in MEASURED_COLUMNS and row[column] == "":
+                row[column] = None
+                continue
             try:
                 number = float(row[column])
                 if not math.isfinite(number):
@@ -78,5 +102,5 @@ def read_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
                 raise ValueError(
                     f"{path}, line {line}: {column} {row[column]!r} is not a finite number"
                 ) from None
-        rows.append(row)
+        rows.append({c: row[c] for c in CSV_COLUMNS})
     return rows

@@ -15,6 +15,9 @@ Degenerate cases give defined values without warnings:
 - fewer than 2 pairs: every statistic and p-value is NaN.
 
 Differences closer than 1e-12 are taken as equal (completion rates k / N_T carry rounding noise).
+
+Only rows whose ``status`` is ``ok`` count: an episode stopped by the time limit has no
+completion rate or timing (:func:`timeouts` lists them).
 """
 
 from __future__ import annotations
@@ -87,12 +90,39 @@ def paired_tests(
     return out
 
 
+def _played(row: dict[str, Any]) -> bool:
+    """The episode ran to its end (rows without a status are from before statuses existed)."""
+    return row.get("status", "ok") == "ok"
+
+
 def _completion(rows: Sequence[dict[str, Any]], size: str, allocator: str) -> dict[str, float]:
     return {
         r["scenario"]: float(r["completion_rate"])
         for r in rows
-        if r["size"] == size and r["allocator"] == allocator
+        if r["size"] == size and r["allocator"] == allocator and _played(r)
     }
+
+
+def timeouts(
+    rows: Sequence[dict[str, Any]], sizes: Sequence[str], allocators: Sequence[str]
+) -> list[dict[str, Any]]:
+    """Per size and allocator with at least one: the episodes stopped by the time limit
+    (``n`` and the scenario names)."""
+    out = []
+    for size in sizes:
+        for allocator in allocators:
+            names = [
+                r["scenario"]
+                for r in rows
+                if r["size"] == size
+                and r["allocator"] == allocator
+                and r.get("status") == "timeout"
+            ]
+            if names:
+                out.append(
+                    {"size": size, "allocator": allocator, "n": len(names), "scenarios": names}
+                )
+    return out
 
 
 def completion_stats(
@@ -133,7 +163,9 @@ def timing_stats(
     out = []
     for size in sizes:
         for allocator in allocators:
-            mine = [r for r in rows if r["size"] == size and r["allocator"] == allocator]
+            mine = [
+                r for r in rows if r["size"] == size and r["allocator"] == allocator and _played(r)
+            ]
 
             def mean(column: str, rows_: list[dict[str, Any]] = mine) -> float:
                 return float(np.mean([r[column] for r in rows_])) if rows_ else math.nan

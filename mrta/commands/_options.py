@@ -1,9 +1,18 @@
-"""Argument types and generator options shared by several subcommands."""
+"""Argument types, generator options and plugin options shared by several subcommands.
+
+Plugin options (``--option NAME.KEY=VALUE``): :func:`plugin_option` splits one (an argparse
+type), :func:`group_plugin_options` gathers them per plugin as raw text, and
+:func:`typed_plugin_options` converts each plugin's values by its factory's declared signature
+(``plugins.registry().parse_options``: ``bool`` takes true/false/yes/no/on/off/1/0, numbers
+must be numbers, ``Literal`` values must be among the allowed ones, an unknown option is an
+error), so that ``capam.sample=False`` is the boolean False, not the text ``'False'``.
+"""
 
 from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 
@@ -105,3 +114,57 @@ def generator_kwargs(args: argparse.Namespace) -> dict[str, Any]:
         "deadline": tuple(args.deadline),
         "area": args.area,
     }
+
+
+def plugin_option(text: str) -> tuple[str, str, str]:
+    """``NAME.KEY=VALUE`` -> (name, key, value text); an argparse error otherwise.
+
+    The first dot ends the name (plugin names hold none), so a value may hold dots:
+    ``bigcam.checkpoint=runs/a.b/model.pt``. The value stays text: see
+    :func:`typed_plugin_options`.
+    """
+    name, dot, rest = text.partition(".")
+    key, eq, value = rest.partition("=")
+    if not (name.strip() and dot and key.strip() and eq):
+        raise argparse.ArgumentTypeError(
+            f"{text!r} must be NAME.KEY=VALUE, e.g. bigcam.checkpoint=runs/bigcam/model.pt"
+        )
+    return name.strip(), key.strip(), value
+
+
+def group_plugin_options(items: Iterable[tuple[str, str, str]]) -> dict[str, dict[str, str]]:
+    """(name, key, value) triples -> {name: {key: value text}}; a key given twice for one
+    plugin is a ValueError naming it."""
+    out: dict[str, dict[str, str]] = {}
+    for name, key, value in items:
+        mine = out.setdefault(name, {})
+        if key in mine:
+            raise ValueError(f"--option {name}.{key} is given twice ({mine[key]!r} and {value!r})")
+        mine[key] = value
+    return out
+
+
+def typed_plugin_options(
+    raw: Mapping[str, Mapping[str, str]], kinds: Sequence[str] = ("incentive", "policy")
+) -> dict[str, dict[str, Any]]:
+    """Convert each plugin's option texts by its declared signature.
+
+    ``raw``: plugin name -> option -> text; the plugin is looked up among ``kinds`` in order
+    (an allocator name is an incentive before a policy, as ``Allocator`` takes it). ValueError
+    naming the plugin and the option when a name is not installed, an option is unknown, or a
+    value does not fit its type or allowed values.
+    """
+    from mrta import plugins
+
+    reg = plugins.registry()
+    out: dict[str, dict[str, Any]] = {}
+    for name, values in raw.items():
+        kind = next((k for k in kinds if name in reg.entries[k]), None)
+        if kind is None:
+            known = sorted({n for k in kinds for n in reg.entries[k]})
+            raise ValueError(
+                f"--option {name}.{next(iter(values), 'KEY')}=...: {name!r} is not an installed "
+                f"{' or '.join(kinds)}; installed: {', '.join(known) or 'none'}"
+            )
+        out[name] = reg.parse_options(kind, name, values)
+    return out

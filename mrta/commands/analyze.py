@@ -14,7 +14,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     inner = p.add_subparsers(dest="analysis", metavar="ANALYSIS", required=True)
     s = inner.add_parser(
         "sinkhorn",
-        help="Sinkhorn divergence of BiG-CAM vs BiG-MRTA weights",
+        help="Sinkhorn divergence of a learned incentive's vs BiG-MRTA's weights",
         description="Average Sinkhorn divergence between a learned "
         "incentive's and BiG-MRTA's weight matrices over the same states, at "
         "every checkpoint of a folder (docs/sinkhorn.md has the definition).",
@@ -35,7 +35,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=0.05,
         help="entropic regularisation, km (default 0.05)",
     )
-    s.add_argument("--incentive", default="bigcam", help="the learned incentive plugin")
+    s.add_argument(
+        "--incentive",
+        default=None,
+        help="the learned incentive plugin that plays the checkpoints (default: the model "
+        "the checkpoints name, e.g. bigcam)",
+    )
     s.add_argument(
         "--out",
         type=Path,

@@ -3,13 +3,19 @@
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 from pathlib import Path
 from typing import Any
 
-from mrta.commands._options import nonnegative_int, positive_int
+from mrta.commands._options import (
+    group_plugin_options,
+    nonnegative_int,
+    plugin_option,
+    positive_float,
+    positive_int,
+    typed_plugin_options,
+)
 
 
 def _size(text: str) -> Any:
@@ -21,28 +27,16 @@ def _size(text: str) -> Any:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _option(text: str) -> tuple[str, str, Any]:
-    name, dot, rest = text.partition(".")
-    key, eq, value = rest.partition("=")
-    if not (name and dot and key and eq):
-        raise argparse.ArgumentTypeError(
-            f"{text!r} must be ALLOCATOR.KEY=VALUE, e.g. bigcam.checkpoint=runs/bigcam/model.pt"
-        )
-    try:
-        parsed = json.loads(value)
-    except ValueError:
-        parsed = value
-    return name, key, parsed
-
-
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "benchmark",
         help="compare allocators on the paper's evaluation grid",
         description="Play every allocator on the same scenario sets (the paper's 8 sizes x 100 "
         "scenarios by default), then write results.csv, summary.json, report.md and PNG plots "
-        "to --out and print the tables. Scenario files are written once to --scenarios and "
-        "reused. Ctrl-C saves the rows done; --resume continues.",
+        "to --out and print a summary (the full tables are in report.md). Scenario files are "
+        "written once to --scenarios and reused. Ctrl-C stops handing out episodes and waits "
+        "for the running ones (a second Ctrl-C stops at once); the rows done are saved and "
+        "--resume continues.",
     )
     p.add_argument(
         "--quick",
@@ -73,12 +67,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--option",
         action="append",
-        type=_option,
+        type=plugin_option,
         default=[],
         dest="options",
         metavar="ALLOCATOR.KEY=VALUE",
-        help="an option of one allocator (VALUE read as JSON if it parses, else "
-        "text), e.g. bigcam.checkpoint=runs/bigcam/model.pt; repeatable",
+        help="an option of one allocator, checked against the options its plugin declares "
+        "(types and allowed values; booleans true/false), e.g. "
+        "bigcam.checkpoint=runs/bigcam/model.pt; repeatable",
     )
     p.add_argument(
         "--scenarios",
@@ -115,7 +110,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--resume",
         action="store_true",
-        help="keep the rows of an existing results.csv in --out; play the rest",
+        help="keep the rows of an existing results.csv in --out and play the rest; refused "
+        "if they were made with other settings (run.json beside it)",
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the rows saved in --out (without it, or --resume, saved rows are kept "
+        "and the command refuses to run)",
+    )
+    p.add_argument(
+        "--episode-timeout",
+        type=positive_float,
+        default=None,
+        metavar="S",
+        help="stop an episode that plays longer than S seconds; its row gets status "
+        "'timeout' and stays out of the statistics (default: no limit)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -135,9 +145,7 @@ def run(args: argparse.Namespace) -> int:
     backend = args.backend or ("ray" if args.address else "process")
     if args.address and backend != "ray":
         raise ValueError(f"--address applies only to --backend ray, not {backend}")
-    options: dict[str, dict[str, Any]] = {}
-    for name, key, value in args.options:
-        options.setdefault(name, {})[key] = value
+    options: dict[str, dict[str, Any]] = typed_plugin_options(group_plugin_options(args.options))
     sizes = args.sizes or (QUICK_SIZES if args.quick else PAPER_SIZES)
     count = args.count or (QUICK_COUNT if args.quick else PAPER_COUNT)
     out = args.out or Path("results/quick" if args.quick else "results/benchmark")
@@ -153,6 +161,8 @@ def run(args: argparse.Namespace) -> int:
         workers=args.workers,
         address=args.address,
         resume=args.resume,
+        overwrite=args.overwrite,
+        episode_timeout=args.episode_timeout,
         progress=not args.no_progress,
         command=" ".join(["mrta"] + [shlex.quote(a) for a in sys.argv[1:]])
         if sys.argv and sys.argv[0].endswith("mrta")
@@ -167,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 130
-    print(result.tables())
+    print(result.summary())
     print()
     print(
         f"{result.episodes_run} episodes in {result.wall_time_s:.1f} s; wrote "

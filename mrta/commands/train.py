@@ -1,8 +1,12 @@
-"""``mrta train capam|bigcam``: train a learned allocator with PPO (needs ``mrta[rl]``).
+"""``mrta train NAME``: train a learned allocator with PPO (needs ``mrta[rl]``).
 
     mrta train bigcam --tasks 50 --robots 6 --steps 20000 --seed 0 --out runs/bigcam
     mrta train --resume runs/bigcam --steps 40000
     mrta run --allocator bigcam --checkpoint runs/bigcam/model.pt
+
+``NAME`` is any installed learned model (``mrta plugins`` lists them under ``learned``): the
+built-in ``capam`` and ``bigcam``, or a third party's (docs/learned.md, "Adding a learned
+model"); nothing here knows any of them.
 
 Defaults are the paper's (docs/evaluation.md): 5M steps, a rollout buffer of 50 000 steps and a
 minibatch of 10 000; see docs/learned.md.
@@ -12,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from mrta.commands._options import (
     add_generator_options,
@@ -22,20 +27,48 @@ from mrta.commands._options import (
     positive_int,
     probability,
 )
+from mrta.rl.learned import learned_model, learned_names
 
-MODELS = ("capam", "bigcam")
+#: The network flags of ``mrta train`` and their ``arch`` keys (a model's defaults otherwise).
+ARCH_FLAGS = ("hidden", "layers", "powers", "hops", "heads")
+
+
+def arch_item(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of ``--arch``: VALUE as an int, a number, true/false, or text."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip().isidentifier():
+        raise argparse.ArgumentTypeError(f"{text!r} must be KEY=VALUE, e.g. hidden=64")
+    lowered = value.strip().lower()
+    parsed: Any = value
+    if lowered in ("true", "false"):
+        parsed = lowered == "true"
+    else:
+        for cast in (int, float):
+            try:
+                parsed = cast(value)
+                break
+            except ValueError:
+                pass
+    return key.strip(), parsed
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    names = learned_names()
     p = sub.add_parser(
         "train",
-        help="train CapAM or BiG-CAM with PPO",
+        help="train a learned allocator (capam, bigcam, ...) with PPO",
         description="Train a learned allocator with PPO (stable-baselines3) on generated "
         "scenarios. Writes OUT/config.json, OUT/curve.csv, OUT/checkpoints/step-N.pt "
         "(resumable) and OUT/model.pt. Ctrl-C saves a checkpoint; --resume OUT continues "
         "exactly.",
     )
-    p.add_argument("model", nargs="?", choices=MODELS, help="capam or bigcam")
+    p.add_argument(
+        "model",
+        nargs="?",
+        choices=names,
+        metavar="MODEL",
+        help=f"an installed learned model: {', '.join(names) or 'none'}",
+    )
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/MODEL)")
     p.add_argument(
         "--resume",
@@ -88,13 +121,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="stop an update early past this KL (off)",
     )
-    a = p.add_argument_group("network (defaults: the paper's)")
-    a.add_argument("--hidden", type=positive_int, default=128, help="embedding width h (128)")
-    a.add_argument("--layers", type=positive_int, default=2, help="GCAPS layers (2)")
-    a.add_argument("--powers", type=positive_int, default=3, help="GCAPS moments P (3)")
-    a.add_argument("--hops", type=nonnegative_int, default=2, help="GCAPS Laplacian powers K (2)")
-    a.add_argument("--heads", type=positive_int, default=8, help="attention heads (8)")
-    b = p.add_argument_group("BiG-CAM exploration")
+    a = p.add_argument_group("network (defaults: the model's own; capam and bigcam: the paper's)")
+    a.add_argument("--hidden", type=positive_int, default=None, help="embedding width h (128)")
+    a.add_argument("--layers", type=positive_int, default=None, help="GCAPS layers (2)")
+    a.add_argument("--powers", type=positive_int, default=None, help="GCAPS moments P (3)")
+    a.add_argument(
+        "--hops", type=nonnegative_int, default=None, help="GCAPS Laplacian powers K (2)"
+    )
+    a.add_argument("--heads", type=positive_int, default=None, help="attention heads (8)")
+    a.add_argument(
+        "--arch",
+        type=arch_item,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any other hyperparameter of the model's network (repeatable)",
+    )
+    b = p.add_argument_group("exploration (models that take it: bigcam)")
     b.add_argument(
         "--exploration",
         choices=("sample", "epsilon"),
@@ -121,7 +164,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     c.add_argument(
         "--init-from-expert",
         action="store_true",
-        help="before PPO, fit the network on BiG-MRTA's decisions (CapAM) or weights (BiG-CAM)",
+        help="before PPO, fit the network on BiG-MRTA's decisions (capam) or weights (bigcam)",
     )
     c.add_argument(
         "--expert-episodes",
@@ -139,6 +182,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _arch(args: argparse.Namespace, defaults: dict[str, Any]) -> dict[str, Any]:
+    """The model's default hyperparameters, then the network flags given, then ``--arch``."""
+    arch = dict(defaults)
+    arch.update({k: getattr(args, k) for k in ARCH_FLAGS if getattr(args, k) is not None})
+    arch.update(dict(args.arch))
+    return arch
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         from mrta.rl import train as training
@@ -153,7 +204,8 @@ def run(args: argparse.Namespace) -> int:
         )
     else:
         if args.model is None:
-            raise ValueError("model: give capam or bigcam (or --resume DIR)")
+            names = ", ".join(learned_names()) or "none is installed"
+            raise ValueError(f"model: give a learned model ({names}) or --resume DIR")
         config = training.TrainConfig(
             model=args.model,
             out=str(args.out or Path("runs") / args.model),
@@ -176,13 +228,7 @@ def run(args: argparse.Namespace) -> int:
             vf_coef=args.vf_coef,
             max_grad_norm=args.max_grad_norm,
             target_kl=args.target_kl,
-            arch={
-                "hidden": args.hidden,
-                "layers": args.layers,
-                "powers": args.powers,
-                "hops": args.hops,
-                "heads": args.heads,
-            },
+            arch=_arch(args, learned_model(args.model).arch),
             exploration=args.exploration,
             epsilon=args.epsilon,
             greedy=args.greedy,

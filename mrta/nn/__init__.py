@@ -2,11 +2,11 @@
 
 - :mod:`mrta.nn.gcaps`: graph capsule (GCAPS) layers and encoders;
 - :mod:`mrta.nn.attention`: masked multi-head attention and the attention (pointer) decoder;
-- :mod:`mrta.nn.inputs`: the model inputs (from a padded observation or from a State);
-- :mod:`mrta.nn.capam` and :mod:`mrta.nn.bigcam`: the CapAM policy and the BiG-CAM incentive
-  networks, shared by the training code (:mod:`mrta.rl`) and the plugins.
+- :mod:`mrta.nn.inputs`: the model inputs (from a padded observation or from a state).
 
-Every module here is batched, masked (padding and dead tasks), size-agnostic (any N_T, N_R) and
+These are the shared blocks; the networks themselves live in their plugins (CapAM in
+``mrta_plugins.capam.network``, BiG-CAM in ``mrta_plugins.bigcam.network``). Every module here
+is batched, masked (padding and dead tasks), size-agnostic (any N_T, N_R) and
 permutation-equivariant in tasks and robots. The core of mrta never imports this package.
 """
 

@@ -1,4 +1,4 @@
-"""The inputs of the learned models, from a padded observation or straight from a State.
+"""The inputs of the learned models, from a padded observation or straight from a state.
 
 Both paths produce the same :class:`ModelInputs` (bit for bit on the same state), so a network
 trained on the Gymnasium observations (:mod:`mrta.env`, plus the ``depot`` key that
@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from mrta.features import TIME_SCALE, robot_features, task_features
+from mrta.interfaces import TransportState
 
 
 class ModelInputs(NamedTuple):
@@ -36,10 +37,6 @@ class ModelInputs(NamedTuple):
     action_mask: torch.Tensor  # (B, 1 + T) bool: depot, then the decider's feasible tasks
     time: torch.Tensor  # (B, 1) float32: current time / TIME_SCALE
     depot: torch.Tensor  # (B, 2) float32: depot location, km
-
-    @property
-    def batch(self) -> int:
-        return int(self.task_features.shape[0])
 
 
 def live_task_mask(
@@ -76,9 +73,9 @@ def from_observation(obs: dict[str, torch.Tensor]) -> ModelInputs:
     )
 
 
-def from_state(state: Any, robot: int | None = None) -> ModelInputs:
+def from_state(state: TransportState, robot: int | None = None) -> ModelInputs:
     """Model inputs (B = 1, no padding) for the decision of ``robot`` (default
-    ``state.robot``) in a :class:`mrta.problems.collective_transport.State`."""
+    ``state.robot``) in an MRTA Collective Transport state."""
     robot = state.robot if robot is None else robot
     tf = torch.from_numpy(task_features(state)).unsqueeze(0)
     rf = torch.from_numpy(robot_features(state)).unsqueeze(0)
@@ -143,7 +140,7 @@ def robot_node_features(x: ModelInputs) -> torch.Tensor:
     )
 
 
-def live_inputs(state: Any, robot: int | None = None) -> tuple[ModelInputs, torch.Tensor]:
+def live_inputs(state: TransportState, robot: int | None = None) -> tuple[ModelInputs, torch.Tensor]:
     """The inputs of ``state`` (B = 1) restricted to its live tasks, and their indices."""
     x = from_state(state, robot)
     live = torch.nonzero(x.task_mask[0]).flatten()

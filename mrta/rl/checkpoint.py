@@ -192,6 +192,36 @@ def load_checkpoint(path: str | os.PathLike[str], model: str | None = None) -> C
     return Checkpoint(name, arch, weights, training, resume, rest)
 
 
+def network_skeleton(
+    network: Callable[..., nn.Module],
+    arch: dict[str, Any],
+    source: str = "checkpoint",
+    model: str = "",
+) -> nn.Module:
+    """``network(**arch)`` built on torch's meta device: shapes only, no memory.
+
+    ValueError when the hyperparameters do not fit the network's signature, are refused by
+    it, or describe a network larger than :data:`MAX_BYTES` (which no checkpoint could hold).
+    """
+    name = getattr(network, "__name__", "the network")
+    try:
+        with torch.device("meta"):
+            skeleton = network(**arch)
+    except TypeError as exc:
+        raise ValueError(
+            f"{source}: architecture {arch} does not fit {name} ({exc}): incompatible"
+        ) from None
+    tensors = chain(skeleton.parameters(), skeleton.buffers())
+    size = sum(t.numel() * t.element_size() for t in tensors)
+    if size > MAX_BYTES:
+        raise ValueError(
+            f"{source}: architecture {arch} describes a {model or name} network of "
+            f"{size / 2**30:.1f} GiB, more than the {MAX_BYTES / 2**30:.0f} GiB allowed: "
+            "refused before allocating"
+        )
+    return skeleton
+
+
 def check_weights_fit(
     network: Callable[..., nn.Module],
     arch: dict[str, Any],
@@ -201,29 +231,13 @@ def check_weights_fit(
 ) -> None:
     """ValueError unless ``network(**arch)`` is exactly the network ``weights`` fill.
 
-    The network is built on torch's meta device (shapes only, no memory), so hyperparameters
+    The network is built on torch's meta device (:func:`network_skeleton`), so hyperparameters
     read from a file that describe a huge network are refused before anything is allocated:
     the real network then holds no more than the weights already read (at most
     :data:`MAX_BYTES`).
     """
     what = model or getattr(network, "__name__", "the")
-    try:
-        with torch.device("meta"):
-            skeleton = network(**arch)
-    except TypeError as exc:
-        raise ValueError(
-            f"{source}: architecture {arch} does not fit "
-            f"{getattr(network, '__name__', 'the network')} ({exc}): incompatible"
-        ) from None
-    size = sum(
-        t.numel() * t.element_size() for t in chain(skeleton.parameters(), skeleton.buffers())
-    )
-    if size > MAX_BYTES:
-        raise ValueError(
-            f"{source}: architecture {arch} describes a {what} network of {size / 2**30:.1f} "
-            f"GiB, more than the {MAX_BYTES / 2**30:.0f} GiB allowed: refused before allocating"
-        )
-    expected = skeleton.state_dict()
+    expected = network_skeleton(network, arch, source, model).state_dict()
     missing = sorted(set(expected) - set(weights))
     unexpected = sorted(set(weights) - set(expected))
     if missing or unexpected:
@@ -278,7 +292,10 @@ def model_checkpoint(
     """A model-only checkpoint of a network (``model``: its learned model's name, default the
     network's ``kind`` attribute)."""
     name = model if model is not None else getattr(net, "kind", "")
-    return Checkpoint(name, dict(net.arch), net.state_dict(), dict(training or {}))
+    arch = getattr(net, "arch", None)
+    if not isinstance(arch, dict):
+        raise ValueError(f"net: {type(net).__name__} has no arch dict (its hyperparameters)")
+    return Checkpoint(name, dict(arch), net.state_dict(), dict(training or {}))
 
 
 # ---- shipped models -----------------------------------------------------------------------

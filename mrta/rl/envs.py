@@ -17,7 +17,7 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -25,7 +25,7 @@ from gymnasium import spaces
 
 from mrta import plugins
 from mrta.env import CollectiveTransportEnv
-from mrta.interfaces import DEPOT
+from mrta.interfaces import DEPOT, Matcher, TransportState
 from mrta.scenario import Scenario
 
 #: Observation keys of the core env that the networks do not read.
@@ -45,7 +45,7 @@ class TrainingEnv(gym.Env):
         matcher: the registered matcher BiG-CAM's weights go through (default hungarian).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    metadata = {"render_modes": []}  # noqa: RUF012 - Gymnasium's own attribute
 
     def __init__(
         self,
@@ -61,12 +61,12 @@ class TrainingEnv(gym.Env):
         self.env = CollectiveTransportEnv(n_tasks, n_robots, generator=generator)
         self.action_kind = action
         self.max_tasks, self.max_robots = self.env.max_tasks, self.env.max_robots
-        obs_spaces = {
-            k: v for k, v in self.env.observation_space.spaces.items() if k not in DROPPED_KEYS
-        }
+        base = cast(spaces.Dict, self.env.observation_space)
+        obs_spaces = {k: v for k, v in base.spaces.items() if k not in DROPPED_KEYS}
         big = np.float32(1e6)
         obs_spaces["depot"] = spaces.Box(-big, big, (2,), np.float32)
         self.observation_space = spaces.Dict(obs_spaces)
+        self.matcher: Matcher | None = None
         if action == "bigraph":
             self.action_space = spaces.Box(
                 -LOG_WEIGHT_LIMIT, LOG_WEIGHT_LIMIT, (self.max_robots * self.max_tasks,), np.float32
@@ -74,7 +74,6 @@ class TrainingEnv(gym.Env):
             self.matcher = plugins.create("matcher", matcher)
         else:
             self.action_space = self.env.action_space
-            self.matcher = None
         self._actions: list[int] = []
 
     # ---- Gymnasium API -----------------------------------------------------------------
@@ -95,7 +94,9 @@ class TrainingEnv(gym.Env):
     # ---- BiG-CAM: weights -> the deciding robot's match --------------------------------------
     def task_action(self, log_weights: Any) -> int:
         """The deciding robot's action from the log-weight matrix (flat or (R, T))."""
-        state = self.env.state
+        state = self.state
+        if self.matcher is None:
+            raise ValueError("task_action: the env takes task actions, not bigraph weights")
         z = np.asarray(log_weights, dtype=np.float64).reshape(self.max_robots, self.max_tasks)
         z = z[: state.n_robots, : state.n_tasks]
         weights = np.exp(np.clip(z, -LOG_WEIGHT_LIMIT, LOG_WEIGHT_LIMIT))
@@ -107,7 +108,7 @@ class TrainingEnv(gym.Env):
     def _convert(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         for key in DROPPED_KEYS:
             obs.pop(key, None)
-        obs["depot"] = np.asarray(self.env.state.depot, dtype=np.float32).copy()
+        obs["depot"] = np.asarray(self.state.depot, dtype=np.float32).copy()
         return obs
 
     def observation(self) -> dict[str, np.ndarray]:
@@ -115,8 +116,10 @@ class TrainingEnv(gym.Env):
         return self._convert(self.env._observation())
 
     @property
-    def state(self) -> Any:
-        """The simulator State of the episode in progress."""
+    def state(self) -> TransportState:
+        """The simulator state of the episode in progress (ValueError before a reset)."""
+        if self.env.state is None:
+            raise ValueError("state: the env has not been reset")
         return self.env.state
 
     # ---- exact save / restore --------------------------------------------------------------
@@ -125,7 +128,7 @@ class TrainingEnv(gym.Env):
         if self.env.state is None:
             raise ValueError("resume_state: the env has not been reset")
         return {
-            "scenario": self.env.state.scenario.to_dict(),
+            "scenario": self.state.scenario.to_dict(),
             "actions": list(self._actions),
             "generator": _jsonable(self.env.np_random.bit_generator.state),
             "next_scenario": self.env._next_scenario,

@@ -132,6 +132,9 @@ def collect_expert_states(
         raise ValueError(f"episodes: {episodes} must be >= 2 (one is held out)")
     env = TrainingEnv(n_tasks, n_robots, action="task", generator=generator)
     expert = Allocator("bigmrta", check=False)
+    expert_matcher = expert.matcher
+    if expert_matcher is None:
+        raise ValueError("expert: Allocator('bigmrta') has no matcher")
     obs_list: list[dict[str, np.ndarray]] = []
     actions, weights, returns, episode, matching = [], [], [], [], []
     for ep in range(episodes):
@@ -145,7 +148,7 @@ def collect_expert_states(
             obs_list.append(obs)
             actions.append(action)
             weights.append(w.astype(np.float32))
-            matching.append(expert.matcher.match(w))
+            matching.append(expert_matcher.match(w))
             episode.append(ep)
             obs, reward, terminated, _, _ = env.step(action)
             rewards.append(reward)

@@ -18,6 +18,7 @@ examples: a categorical over the depot and the tasks, and a LogNormal over the b
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -51,9 +52,8 @@ class NetworkPolicy(ActorCriticPolicy):
 
     def _build(self, lr_schedule: Any) -> None:
         self.net = self.network_class(**self.arch)
-        self.optimizer = self.optimizer_class(
-            self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
-        )
+        optimizer: Callable[..., torch.optim.Optimizer] = self.optimizer_class
+        self.optimizer = optimizer(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

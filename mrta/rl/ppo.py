@@ -9,12 +9,13 @@ uses the whole minibatch). Everything else is SB3's PPO, unchanged.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3 import PPO
+from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.common.utils import explained_variance
 
 
@@ -44,9 +45,10 @@ class MicroBatchPPO(PPO):
         """One PPO update on the rollout buffer (SB3's algorithm, micro-batched)."""
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
-        clip_range = self.clip_range(self._current_progress_remaining)
+        # SB3 turns both into schedules in _setup_model.
+        clip_range = cast(Schedule, self.clip_range)(self._current_progress_remaining)
         clip_range_vf = (
-            self.clip_range_vf(self._current_progress_remaining)
+            cast(Schedule, self.clip_range_vf)(self._current_progress_remaining)
             if self.clip_range_vf is not None
             else None
         )

@@ -1,4 +1,8 @@
-"""The training loop behind ``mrta train capam|bigcam`` (PPO, stable-baselines3).
+"""The training loop behind ``mrta train NAME`` (PPO, stable-baselines3).
+
+``NAME`` is any registered learned model (:mod:`mrta.rl.learned`: CapAM, BiG-CAM or a third
+party's); the model says which network and SB3 policy to train, its action kind and its
+warm-start loss, and this loop knows nothing else of it.
 
 A run writes into its output folder::
 
@@ -15,7 +19,14 @@ the paper's rollout of 50 000 steps the milestones fall exactly on update bounda
 the RNG streams (torch, numpy, python) and every env's episode in progress are restored as they
 were at the boundary, so N steps then a resume to M steps gives the same weights as M steps in
 one go. Ctrl-C saves the state of the last completed update (the weights do not change while a
-rollout is collected; an interrupted update is redone) and says where.
+rollout is collected; an interrupted update is redone) and says where. When the latest
+checkpoint is unreadable (a crash or a full disk while it was copied), resume says so and falls
+back to the previous one.
+
+Every size read from a file (``config.json``, a checkpoint's hyperparameters) is checked
+before anything is allocated: the rollout buffer, the envs and the expert data must fit in the
+memory available (:meth:`TrainConfig.memory_bytes`), and a checkpoint's network must be exactly
+the one its weights fill (:func:`mrta.rl.checkpoint.check_weights_fit`).
 """
 
 from __future__ import annotations
@@ -35,18 +46,27 @@ from dataclasses import asdict, dataclass, field, fields
 from datetime import UTC, datetime
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
+import gymnasium as gym
 import numpy as np
 import torch
+from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 import mrta
 from mrta.files import atomic_write, read_json, write_json
-from mrta.rl.checkpoint import Checkpoint, load_checkpoint, model_checkpoint, save_checkpoint
+from mrta.memory import HEADROOM, available_bytes, episode_bytes
+from mrta.rl.checkpoint import (
+    Checkpoint,
+    check_weights_fit,
+    load_checkpoint,
+    network_skeleton,
+    save_checkpoint,
+)
 from mrta.rl.envs import TrainingEnv
-from mrta.rl.policies import ACTION_KIND, POLICIES
+from mrta.rl.learned import LearnedModel, learned_model
 from mrta.rl.ppo import MicroBatchPPO
 
 #: The paper's checkpoint steps (Sinkhorn distances at these steps: docs/evaluation.md).
@@ -70,12 +90,19 @@ CURVE_FIELDS = (
 )
 #: Checkpoint file name of a step count.
 CHECKPOINT_NAME = "step-{:010d}.pt"
+#: Most vectorised envs of a run.
+MAX_ENVS = 256
+#: Largest scenario side of a training run (tasks, robots): the scenario reader's own limit.
+MAX_SIZE = 1_000_000
 
 
 @dataclass
 class TrainConfig:
     """Every option of a training run (defaults: the paper's settings, docs/evaluation.md).
 
+    ``model`` is a registered learned model's name; ``arch`` its hyperparameters (empty: its
+    network's own defaults); ``exploration``, ``epsilon`` and ``greedy`` reach the SB3 policy
+    of a model that takes them (``LearnedModel.policy_options``: BiG-CAM's).
     ``n_steps`` is the rollout buffer (env steps per PPO update, all envs together, the
     paper's 50 000); ``batch_size`` the PPO minibatch (10 000); ``micro_batch`` the states per
     backward pass (memory only: the gradient is the minibatch's). A run shorter than one
@@ -120,9 +147,8 @@ class TrainConfig:
     effective_batch: int = 0
 
     def validate(self) -> None:
-        """ValueError naming the first bad option."""
-        if self.model not in POLICIES:
-            raise ValueError(f"model: {self.model!r} must be one of {', '.join(POLICIES)}")
+        """ValueError naming the first bad option (sizes first, then memory)."""
+        learned = self.learned()
         for name in (
             "tasks",
             "robots",
@@ -166,6 +192,51 @@ class TrainConfig:
             raise ValueError(f"vec: {self.vec!r} must be 'dummy' or 'subproc'")
         if self.target_kl is not None and not self.target_kl > 0:
             raise ValueError(f"target_kl: {self.target_kl!r} must be > 0")
+        for name, high in (("tasks", MAX_SIZE), ("robots", MAX_SIZE), ("n_envs", MAX_ENVS)):
+            if getattr(self, name) > high:
+                raise ValueError(f"{name}: {getattr(self, name)} must be at most {high}")
+        if not isinstance(self.arch, dict) or not all(isinstance(k, str) for k in self.arch):
+            raise ValueError(f"arch: {self.arch!r} must be a dict of hyperparameters")
+        if not isinstance(self.generator, dict):
+            raise ValueError(f"generator: {self.generator!r} must be a dict of options")
+        network_skeleton(learned.network, self.arch, "arch", self.model)  # fits, in size too
+        if self.init_from_expert and learned.imitation is None:
+            raise ValueError(
+                f"init_from_expert: model {self.model!r} has no warm start (its "
+                "LearnedModel gives no imitation loss)"
+            )
+        need, have = self.memory_bytes(learned), available_bytes()
+        if need > HEADROOM * have:
+            raise ValueError(
+                f"memory: a run of {self.tasks} tasks x {self.robots} robots with a rollout of "
+                f"{min(self.n_steps, self.steps)} steps and {self.n_envs} envs needs about "
+                f"{need / 2**30:.1f} GiB (rollout buffer, envs, expert data), but only "
+                f"{have / 2**30:.1f} GiB is available: refused before starting (lower "
+                "--n-steps, --n-envs, --expert-episodes or the scenario size)"
+            )
+
+    def learned(self) -> LearnedModel:
+        """The registered learned model of ``model`` (ValueError naming what is installed)."""
+        return learned_model(self.model)
+
+    def memory_bytes(self, learned: LearnedModel | None = None) -> int:
+        """Estimated bytes of the run's rollout buffer (held twice while an update shuffles
+        it), its envs' episodes and, with ``init_from_expert``, the expert's decision states
+        (about N_T + N_R per episode). The network and its activations are not included."""
+        learned = learned or self.learned()
+        t, r = self.tasks, self.robots
+        # TrainingEnv's observation, float32 in the buffer: task features and mask, robot
+        # features and mask, robot, bigraph mask, action mask, time, depot.
+        observation = 4 * (5 * t + 6 * r + r * t + t + 5)
+        action = 4 * r * t if learned.action == "bigraph" else 4
+        step = observation + action + 4 * 6  # reward, return, value, log-prob, advantage, start
+        rollout = 2 * min(self.n_steps, self.steps) * step
+        envs = self.n_envs * (episode_bytes(t, r) + 2 * observation)
+        expert = 0
+        if self.init_from_expert:
+            states = self.expert_episodes * (t + r)
+            expert = 2 * states * (observation + 4 * r * t + 8 * r)
+        return int(rollout + envs + expert)
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
@@ -203,34 +274,42 @@ def make_vec_env(config: TrainConfig) -> VecEnv:
         TrainingEnv,
         config.tasks,
         config.robots,
-        action=ACTION_KIND[config.model],
+        action=config.learned().action,
         generator=dict(config.generator),
     )
-    fns: list[Callable[[], TrainingEnv]] = [factory] * config.n_envs
+    fns: list[Callable[[], gym.Env]] = [factory] * config.n_envs
     return SubprocVecEnv(fns) if config.vec == "subproc" else DummyVecEnv(fns)
 
 
 def _stack_observations(
     env: VecEnv, observations: list[dict[str, np.ndarray]]
 ) -> dict[str, np.ndarray]:
-    space = env.observation_space
-    return {
-        k: np.stack([o[k] for o in observations])
-        .astype(space[k].dtype)
-        .reshape((len(observations), *space[k].shape))
-        for k in space.spaces
-    }
+    space = cast(spaces.Dict, env.observation_space)
+    out = {}
+    for k, sub in space.spaces.items():
+        shape = sub.shape or ()
+        out[k] = (
+            np.stack([o[k] for o in observations])
+            .astype(sub.dtype)
+            .reshape((len(observations), *shape))
+        )
+    return out
 
 
 def build_model(config: TrainConfig, env: VecEnv) -> MicroBatchPPO:
     """The PPO model of ``config`` on ``env`` (seeded with ``config.seed``)."""
+    learned = config.learned()
     policy_kwargs: dict[str, Any] = {"arch": dict(config.arch)}
-    if config.model == "bigcam":
-        policy_kwargs.update(
-            exploration=config.exploration, epsilon=config.epsilon, greedy=config.greedy
-        )
+    known = {f.name for f in fields(TrainConfig)}
+    for option in learned.policy_options:
+        if option not in known:
+            raise ValueError(
+                f"model {config.model!r}: policy option {option!r} is not a training option "
+                f"({', '.join(sorted(known))})"
+            )
+        policy_kwargs[option] = getattr(config, option)
     return MicroBatchPPO(
-        POLICIES[config.model],
+        learned.policy,
         env,
         n_steps=config.rollout_per_env,
         batch_size=config.effective_batch,
@@ -271,20 +350,20 @@ def _load_optimizer(
     optimizer: torch.optim.Optimizer, tensors: dict[str, torch.Tensor], saved: dict[str, Any]
 ) -> None:
     state: dict[int, dict[str, Any]] = {}
-    for name, tensor in tensors.items():
-        if name.startswith("optimizer.state."):
-            index, key = name[len("optimizer.state.") :].split(".", 1)
-            state.setdefault(int(index), {})[key] = tensor
-    for name, value in saved["scalars"].items():
-        index, key = name.split(".", 1)
-        state.setdefault(int(index), {})[key] = value
-    groups = saved["param_groups"]
-    for group in groups:
-        if isinstance(group.get("betas"), list):
-            group["betas"] = tuple(group["betas"])
     try:
+        for name, tensor in tensors.items():
+            if name.startswith("optimizer.state."):
+                index, key = name[len("optimizer.state.") :].split(".", 1)
+                state.setdefault(int(index), {})[key] = tensor
+        for name, value in saved["scalars"].items():
+            index, key = name.split(".", 1)
+            state.setdefault(int(index), {})[key] = value
+        groups = saved["param_groups"]
+        for group in groups:
+            if isinstance(group.get("betas"), list):
+                group["betas"] = tuple(group["betas"])
         optimizer.load_state_dict({"state": state, "param_groups": groups})
-    except (ValueError, KeyError, RuntimeError) as exc:
+    except (ValueError, KeyError, TypeError, AttributeError, RuntimeError) as exc:
         raise ValueError(f"checkpoint: optimizer state does not fit ({exc})") from None
 
 
@@ -335,8 +414,25 @@ def versions() -> dict[str, str]:
 
 
 # ---- the callback: progress, curve, checkpoints, snapshots ------------------------------------
+def network_of(model: MicroBatchPPO) -> torch.nn.Module:
+    """The network PPO trains (the policy's ``net``, what checkpoints hold)."""
+    net = getattr(model.policy, "net", None)
+    if not isinstance(net, torch.nn.Module):
+        raise ValueError(f"{type(model.policy).__name__}: the policy has no network `net`")
+    return net
+
+
+def _steps(checkpoint: Checkpoint) -> int:
+    """The steps of a training checkpoint (its resume state's counter)."""
+    if checkpoint.resume is None:
+        raise ValueError("checkpoint: holds no training state")
+    return int(checkpoint.resume["num_timesteps"])
+
+
 class TrainingMonitor(BaseCallback):
     """Progress bar, training curve, checkpoints and the resume snapshot of a run."""
+
+    model: MicroBatchPPO
 
     def __init__(
         self,
@@ -367,8 +463,8 @@ class TrainingMonitor(BaseCallback):
         self._rollout_completions: list[float] = []
         self._rollout_lengths: list[int] = []
         self._resume_lengths = lengths
-        self._lengths: np.ndarray | None = None
-        self._last_boundary: int | None = None
+        self._lengths = np.zeros(0, dtype=np.int64)  # per env, from the training start
+        self._last_boundary = 0
         self._rollout_t0 = self._update_t0 = time.perf_counter()
         self._rollout_s = 0.0
         self._start = time.perf_counter()
@@ -491,12 +587,12 @@ class TrainingMonitor(BaseCallback):
         model = self.model
         opt_tensors, opt_meta = _optimizer_state(model.policy.optimizer)
         rng_tensors, rng_meta = _rng_state()
-        envs = model.get_env().env_method("resume_state")
+        envs = cast(VecEnv, model.get_env()).env_method("resume_state")
         resume = {
             "num_timesteps": int(model.num_timesteps),
             "n_updates": int(model._n_updates),
             "episode_num": int(model._episode_num),
-            "episode_starts": [bool(b) for b in model._last_episode_starts],
+            "episode_starts": [bool(b) for b in np.asarray(model._last_episode_starts)],
             "envs": envs,
             "optimizer": opt_meta,
             "rng": rng_meta,
@@ -508,15 +604,16 @@ class TrainingMonitor(BaseCallback):
             },
         }
         training = training_metadata(self.config, int(model.num_timesteps), self.warm_start_report)
-        weights = {k: v.detach().clone() for k, v in model.policy.net.state_dict().items()}
+        net = network_of(model)
+        weights = {k: v.detach().clone() for k, v in net.state_dict().items()}
         tensors = {k: v.detach().clone() for k, v in {**opt_tensors, **rng_tensors}.items()}
         return Checkpoint(
-            self.config.model, dict(model.policy.net.arch), weights, training, resume, tensors
+            self.config.model, dict(getattr(net, "arch", {})), weights, training, resume, tensors
         )
 
     def save(self, checkpoint: Checkpoint) -> Path:
         """Write a resumable checkpoint and refresh ``model.pt``."""
-        steps = checkpoint.resume["num_timesteps"]
+        steps = _steps(checkpoint)
         path = save_checkpoint(self.out / "checkpoints" / CHECKPOINT_NAME.format(steps), checkpoint)
         save_checkpoint(
             self.out / "model.pt",
@@ -581,6 +678,81 @@ def latest_checkpoint(out: Path) -> Path | None:
     """The checkpoint with the most steps in ``out/checkpoints`` (None if there is none)."""
     found = sorted((out / "checkpoints").glob("step-*.pt"))
     return found[-1] if found else None
+
+
+#: What a resume state must hold (key -> type), checked before it is used.
+_RESUME_KEYS: dict[str, type | tuple[type, ...]] = {
+    "num_timesteps": int,
+    "n_updates": int,
+    "episode_starts": list,
+    "envs": list,
+    "optimizer": dict,
+    "rng": dict,
+    "monitor": dict,
+}
+_MONITOR_KEYS: dict[str, type | tuple[type, ...]] = {
+    "episodes": int,
+    "recent": list,
+    "lengths": list,
+    "wall_s": (int, float),
+}
+
+
+def _check_resume_state(checkpoint: Checkpoint, path: Path) -> dict[str, Any]:
+    """The resume state of a training checkpoint; ValueError naming what is missing."""
+    state = checkpoint.resume
+    if state is None:
+        raise ValueError(f"checkpoint {path}: holds no training state (a model-only file)")
+    for key, kind in _RESUME_KEYS.items():
+        value = state.get(key)
+        if isinstance(value, bool) or not isinstance(value, kind):
+            raise ValueError(f"checkpoint {path}: resume state: {key} is missing or malformed")
+    if state["num_timesteps"] < 0:
+        raise ValueError(f"checkpoint {path}: resume state: num_timesteps is negative")
+    monitor = state["monitor"]
+    for key, kinds in _MONITOR_KEYS.items():
+        value = monitor.get(key)
+        if isinstance(value, bool) or not isinstance(value, kinds):
+            raise ValueError(f"checkpoint {path}: resume state: monitor.{key} is malformed")
+    n = len(state["envs"])
+    if len(state["episode_starts"]) != n or len(monitor["lengths"]) != n:
+        raise ValueError(f"checkpoint {path}: resume state: the per-env lists differ in length")
+    for name in ("rng.torch", "rng.numpy_keys"):
+        if name not in checkpoint.tensors:
+            raise ValueError(f"checkpoint {path}: resume state: tensor {name} is missing")
+    return state
+
+
+def usable_checkpoint(
+    out: Path, model: str, log: Callable[[str], None] = print
+) -> tuple[Path, Checkpoint]:
+    """The newest checkpoint of ``out/checkpoints`` that reads and holds a training state.
+
+    An unreadable one (truncated, corrupt, digest mismatch, malformed) is skipped with a line
+    saying so, and the previous one is tried; ValueError when none is usable.
+    """
+    found = sorted((out / "checkpoints").glob("step-*.pt"))
+    if not found:
+        raise ValueError(f"resume: {out}/checkpoints holds no checkpoint")
+    problems: list[str] = []
+    for path in reversed(found):
+        try:
+            checkpoint = load_checkpoint(path, model)
+            _check_resume_state(checkpoint, path)
+        except ValueError as exc:
+            problems.append(str(exc))
+            log(f"resume: cannot use {path.name}: {exc}")
+            continue
+        if problems:
+            log(
+                f"resume: falling back to the previous checkpoint {path.name}: the "
+                f"{len(problems)} newer one(s) are unusable; their steps are trained again"
+            )
+        return path, checkpoint
+    raise ValueError(
+        f"resume: no usable checkpoint in {out / 'checkpoints'} ({len(found)} tried): "
+        + "; ".join(problems)
+    )
 
 
 # ---- the run -----------------------------------------------------------------------------------
@@ -658,17 +830,21 @@ def resume(
     if threads is not None:
         config.threads = threads
     config.validate()
-    path = latest_checkpoint(out)
-    if path is None:
-        raise ValueError(f"resume: {out}/checkpoints holds no checkpoint")
-    checkpoint = load_checkpoint(path, config.model)
-    state = checkpoint.resume
-    if state is None:
-        raise ValueError(f"resume: {path} holds no training state")
+    path, checkpoint = usable_checkpoint(out, config.model, log)
+    state = _check_resume_state(checkpoint, path)
     done = int(state["num_timesteps"])
     if config.steps <= done:
         raise ValueError(
             f"steps: {config.steps} must be larger than the {done} steps the run at {path} has done"
+        )
+    # The network config.json describes must be the one the checkpoint's weights fill, checked
+    # before it is built (a hostile config.json could ask for any width).
+    check_weights_fit(
+        config.learned().network, config.arch, checkpoint.weights, f"resume: {path}", config.model
+    )
+    if len(state["envs"]) != config.n_envs:
+        raise ValueError(
+            f"resume: {path} holds {len(state['envs'])} envs, the run has {config.n_envs}"
         )
     if config.threads:
         torch.set_num_threads(config.threads)
@@ -676,14 +852,10 @@ def resume(
     try:
         model = build_model(config, env)
         try:
-            model.policy.net.load_state_dict(checkpoint.weights)
+            network_of(model).load_state_dict(checkpoint.weights)
         except RuntimeError as exc:
             raise ValueError(f"resume: {path}: weights do not fit ({exc})") from None
         _load_optimizer(model.policy.optimizer, checkpoint.tensors, state["optimizer"])
-        if len(state["envs"]) != config.n_envs:
-            raise ValueError(
-                f"resume: {path} holds {len(state['envs'])} envs, the run has {config.n_envs}"
-            )
         observations = [
             env.env_method("restore", s, indices=[i])[0] for i, s in enumerate(state["envs"])
         ]
@@ -735,7 +907,7 @@ def _learn(
         model.learn(
             total_timesteps=steps,
             callback=monitor,
-            log_interval=None,
+            log_interval=None,  # type: ignore[arg-type]  # None: SB3 never dumps its logs
             reset_num_timesteps=reset,
             progress_bar=False,
         )
@@ -747,7 +919,7 @@ def _learn(
             log("interrupted before the first rollout: nothing to save")
             raise
         path = monitor.save(snapshot)
-        done = snapshot.resume["num_timesteps"]
+        done = _steps(snapshot)
         log(
             f"interrupted: saved {path} (the state after {done} steps, the last completed "
             f"update) and {out / 'model.pt'}; continue with `mrta train --resume {out}`"
@@ -791,13 +963,17 @@ def _warm_start(
     )
     log(f"warm start: {len(data)} decision states in {time.perf_counter() - t0:.1f} s; fitting")
     report = warm_start(
-        model.policy.net,
+        network_of(model),
         data,
+        model=config.learned(),
         epochs=config.expert_epochs,
         lr=config.expert_lr,
         seed=config.seed,
         log=log,
     )
+    if report["agreement"] is None:
+        log(f"warm start: done in {report['seconds']:.0f} s (the model gives no greedy output)")
+        return report
     log(
         f"warm start: agreement with the expert on {report['heldout_states']} held-out states "
         f"{report['agreement']:.3f} (exactly its action {report['agreement_exact']:.3f}; a "
@@ -805,10 +981,3 @@ def _warm_start(
         f"{report['seconds']:.0f} s"
     )
     return report
-
-
-def model_file(
-    net: torch.nn.Module, path: str | Path, training: dict[str, Any] | None = None
-) -> Path:
-    """Write a model-only checkpoint of ``net`` (for tests, exports and shipping)."""
-    return save_checkpoint(path, model_checkpoint(net, training))

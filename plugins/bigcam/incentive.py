@@ -1,4 +1,5 @@
-"""The BiG-CAM IncentiveModel: a trained :class:`mrta.nn.bigcam.BiGCAMNet` giving the weights.
+"""The BiG-CAM IncentiveModel: a trained :class:`mrta_plugins.bigcam.network.BiGCAMNet` giving
+the weights.
 
 Evaluation uses the deterministic weights (the LogNormal mean, or the median if the model was
 trained with ``--greedy median``); ``sample=True`` draws them from the LogNormal with the
@@ -10,21 +11,23 @@ tasks that one of them can serve is weighted; every other edge is 0.
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
 
-from mrta.interfaces import IncentiveModel
-from mrta.nn import bigcam as bigcam_net
-from mrta.nn.bigcam import BiGCAMNet
+from mrta.interfaces import IncentiveModel, TransportState
 from mrta.nn.inputs import TaskCache, from_state, select
 from mrta.rl.checkpoint import load_network, resolve_checkpoint
+from mrta_plugins.bigcam import network as bigcam_net
+from mrta_plugins.bigcam.network import BiGCAMNet
 
 BIGRAPHS = ("full", "nearest")
+#: The package whose ``models/`` folder holds the shipped checkpoints.
+PACKAGE = "mrta_plugins.bigcam"
 
 
-class BiGCAMIncentive(IncentiveModel):
+class BiGCAMIncentive(IncentiveModel[TransportState]):
     """BiG-CAM's learned incentive.
 
     Args:
@@ -40,6 +43,7 @@ class BiGCAMIncentive(IncentiveModel):
     """
 
     name = "bigcam"
+    label = "BiG-CAM"  # how reports name it ("BiG-CAM (nearest)" on the reduced bigraph)
 
     def __init__(
         self,
@@ -55,9 +59,9 @@ class BiGCAMIncentive(IncentiveModel):
     ) -> None:
         trained_greedy = "mean"
         if network is None:
-            network, checkpoint_data = load_network(
-                resolve_checkpoint("bigcam", checkpoint), "bigcam"
-            )
+            path = resolve_checkpoint("bigcam", checkpoint, PACKAGE)
+            loaded, checkpoint_data = load_network(path, "bigcam", BiGCAMNet)
+            network = cast(BiGCAMNet, loaded)
             config = (checkpoint_data.training or {}).get("config") or {}
             trained_greedy = config.get("greedy", "mean")
         elif not isinstance(network, BiGCAMNet):
@@ -81,6 +85,7 @@ class BiGCAMIncentive(IncentiveModel):
             torch.set_num_threads(threads)
         self.net = network.eval()
         self.bigraph, self.peers, self.n_tasks = bigraph, peers, tasks
+        self.label = "BiG-CAM (nearest)" if bigraph == "nearest" else type(self).label
         self.sample = bool(sample)
         self.rng = np.random.default_rng(0)
         self._tasks = TaskCache()
@@ -98,7 +103,7 @@ class BiGCAMIncentive(IncentiveModel):
         self._tasks.clear()
 
     # ---- the sub-bigraph -------------------------------------------------------------------
-    def nodes(self, state: Any) -> tuple[np.ndarray, np.ndarray]:
+    def nodes(self, state: TransportState) -> tuple[np.ndarray, np.ndarray]:
         """The (sorted) robot and task indices whose edges are weighted now."""
         robot = max(state.robot, 0)
         if self.bigraph == "full":
@@ -112,7 +117,7 @@ class BiGCAMIncentive(IncentiveModel):
         d = np.linalg.norm(state.task_xy[tasks] - here, axis=1)
         return robots, np.sort(tasks[np.argsort(d, kind="stable")[: self.n_tasks]])
 
-    def distribution(self, state: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def distribution(self, state: TransportState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(N_R, N_T) mu and sigma of log W, and the edge mask (False outside the bigraph)."""
         robots, tasks = self.nodes(state)
         n_r, n_t = state.n_robots, state.n_tasks
@@ -144,7 +149,7 @@ class BiGCAMIncentive(IncentiveModel):
         )
         return mu, sigma, edges
 
-    def weights(self, state: Any) -> np.ndarray:
+    def weights(self, state: TransportState) -> np.ndarray:
         """(N_R, N_T) weights >= 0; 0 on infeasible edges and outside the bigraph."""
         mu, sigma, edges = self.distribution(state)
         if self.sample:

@@ -13,7 +13,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -60,7 +60,8 @@ class BiGCAMActorCritic(NetworkPolicy):
             raise ValueError(f"epsilon: {epsilon!r} must be a probability in [0, 1]")
         bigcam_net.greedy_log_weights(torch.zeros(1), torch.ones(1), greedy)  # validates
         self.exploration, self.epsilon, self.greedy = exploration, float(epsilon), greedy
-        self.max_robots, self.max_tasks = observation_space["bigraph_mask"].shape
+        robots, tasks = cast(spaces.Dict, observation_space)["bigraph_mask"].shape or (0, 0)
+        self.max_robots, self.max_tasks = robots, tasks
         super().__init__(observation_space, action_space, lr_schedule, arch=arch, **kwargs)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:

@@ -20,7 +20,6 @@ element-wise operations either way, so the result is bit-identical to a full rec
 from __future__ import annotations
 
 import weakref
-from typing import Any
 
 import numpy as np
 
@@ -43,6 +42,7 @@ class ExpertIncentive(IncentiveModel[TransportState]):
     """
 
     name = "bigmrta"
+    label = "BiG-MRTA"  # how reports name it
 
     def __init__(self, alpha: float = 550.0) -> None:
         alpha = float(alpha)
@@ -84,8 +84,14 @@ class ExpertIncentive(IncentiveModel[TransportState]):
                 rows, cols = state.changed_since(self._version)
                 for r in rows.tolist():
                     self._fill(state, r)
-                if cols.size:  # a column changes alone only when its task is fully reserved
-                    self._buf[:, cols] = 0.0
+                if cols.size:
+                    # A column changes alone when its task is fully reserved (its weights are
+                    # 0) or, with the variants, when it is released or demand comes back to it
+                    # (feasibility grows again: its weights are computed anew).
+                    again = cols[state.task_unreserved[cols] > 0]
+                    self._buf[:, cols[state.task_unreserved[cols] == 0]] = 0.0
+                    if again.size:
+                        self._fill_columns(state, again)
         else:
             self._fill(state, slice(None))
             self._alpha = self.alpha
@@ -95,6 +101,14 @@ class ExpertIncentive(IncentiveModel[TransportState]):
                 self._state = None
         self._version = -1 if version is None else version
         return self._view
+
+    def _fill_columns(self, state: TransportState, cols: np.ndarray) -> None:
+        """Compute the weights of the task columns ``cols`` for every robot (as ``_fill``)."""
+        assert self._buf is not None
+        out = np.exp(state.arrival[:, cols] * (-1.0 / self.alpha))
+        out *= np.maximum(state.range_margin[:, cols], 0.0)
+        out *= state.feasible[:, cols]
+        self._buf[:, cols] = out
 
     def _fill(self, state: TransportState, rows: int | slice) -> None:
         """Compute the weights of ``rows`` (one robot, or all) into the buffer."""

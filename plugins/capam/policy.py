@@ -1,20 +1,24 @@
-"""The CapAM Policy: a trained :class:`mrta.nn.capam.CapAMNet` deciding for one robot."""
+"""The CapAM Policy: a trained :class:`mrta_plugins.capam.network.CapAMNet` deciding for one
+robot."""
 
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
 
-from mrta.interfaces import DEPOT, Policy
-from mrta.nn.capam import CapAMNet, CapAMTasks
+from mrta.interfaces import DEPOT, Policy, TransportState
 from mrta.nn.inputs import TaskCache, live_inputs
 from mrta.rl.checkpoint import load_network, resolve_checkpoint
+from mrta_plugins.capam.network import CapAMNet, CapAMTasks
+
+#: The package whose ``models/`` folder holds the shipped checkpoints.
+PACKAGE = "mrta_plugins.capam"
 
 
-class CapAMPolicy(Policy):
+class CapAMPolicy(Policy[TransportState]):
     """CapAM: the most probable action of the network (or a sample, ``sample=True``).
 
     Args:
@@ -27,6 +31,7 @@ class CapAMPolicy(Policy):
     """
 
     name = "capam"
+    label = "CapAM"  # how reports name it
 
     def __init__(
         self,
@@ -37,7 +42,9 @@ class CapAMPolicy(Policy):
         threads: int | None = None,
     ) -> None:
         if network is None:
-            network, _ = load_network(resolve_checkpoint("capam", checkpoint), "capam")
+            path = resolve_checkpoint("capam", checkpoint, PACKAGE)
+            loaded, _ = load_network(path, "capam", CapAMNet)
+            network = cast(CapAMNet, loaded)
         elif not isinstance(network, CapAMNet):
             raise ValueError(f"network: {type(network).__name__} is not a CapAMNet")
         if threads is not None:
@@ -56,7 +63,7 @@ class CapAMPolicy(Policy):
         self.rng = rng
         self._tasks.clear()
 
-    def log_probs(self, state: Any, robot: int) -> np.ndarray:
+    def log_probs(self, state: TransportState, robot: int) -> np.ndarray:
         """(1 + N_T,) log-probabilities of ``robot``'s actions (-inf where infeasible)."""
         x, live = live_inputs(state, robot)
         with torch.inference_mode():
@@ -67,7 +74,7 @@ class CapAMPolicy(Policy):
         out[1 + live.numpy()] = logp[0, 1:].double().numpy()
         return out
 
-    def decide(self, state: Any, robot: int) -> int:
+    def decide(self, state: TransportState, robot: int) -> int:
         logp = self.log_probs(state, robot)
         if self.sample:
             p = np.exp(logp - logp.max())

@@ -14,6 +14,7 @@ class FeasibleRandom(Policy[DecisionState]):
     """Uniformly random feasible task; seeded by the episode's generator (or ``seed``)."""
 
     name = "feasrnd"
+    label = "Feas-Rnd"  # how reports name it
 
     def __init__(self, seed: int | None = 0) -> None:
         self.rng = np.random.default_rng(seed)
