@@ -15,6 +15,7 @@ from mrta import plugins
 from mrta.bigraph import edge_lines
 from mrta.interfaces import DEPOT, DecisionState, IncentiveModel, Matcher, Policy, Problem
 from mrta.plugins import PluginError
+from mrta.scenario import DEFAULT_PROBLEM
 from mrta.simulate import Episode, run_episode
 
 __all__ = ["Allocator", "PluginError"]
@@ -59,7 +60,9 @@ class Allocator(Policy[DecisionState]):
         matcher: a Matcher, or the name of a registered one (default "hungarian").
         policy: a Policy, or the name of a registered one.
         problem: the rules played by ``run`` and used to check actions: a Problem or the name
-            of a registered one (default "collective-transport").
+            of a registered one (default: the Problem each scenario names,
+            ``scenario.problem``). A part that declares ``problems`` (the names it supports)
+            refuses a scenario of another problem with a ValueError.
         seed: the seed of every episode ``run`` plays (default 0).
         check: validate plugin outputs at each decision (weights: shape, real, finite, >= 0;
             matchings: length, range, no task twice, only positive edges; actions: the
@@ -76,7 +79,7 @@ class Allocator(Policy[DecisionState]):
         incentive: IncentiveModel[Any] | str | None = None,
         matcher: Matcher | str = "hungarian",
         policy: Policy[Any] | str | None = None,
-        problem: Problem[Any] | str = "collective-transport",
+        problem: Problem[Any] | str | None = None,
         seed: int | None = 0,
         check: bool = True,
         **options: Any,
@@ -118,8 +121,10 @@ class Allocator(Policy[DecisionState]):
             entries["problem"] = reg.get("problem", problem)
             problem = reg.create("problem", problem)
         assert not isinstance(problem, str)
-        self.problem: Problem[Any] = problem
-        parts: list[tuple[str, Any]] = [("problem", problem)]
+        #: The Problem given to the constructor (None: each scenario's own).
+        self.fixed_problem: Problem[Any] | None = problem
+        self.problem: Problem[Any] = problem or reg.create("problem", DEFAULT_PROBLEM)
+        parts: list[tuple[str, Any]] = [("problem", self.problem)]
         if incentive is not None:
             if isinstance(matcher, str):
                 entries["matcher"] = reg.get("matcher", matcher)
@@ -152,7 +157,14 @@ class Allocator(Policy[DecisionState]):
         return list(self.parts.values())
 
     def reset(self, scenario: Any, rng: np.random.Generator) -> None:
-        """Reset the parts at the start of an episode."""
+        """Reset the parts at the start of an episode (and bind the scenario's Problem)."""
+        name = getattr(scenario, "problem", DEFAULT_PROBLEM)
+        if self.fixed_problem is None and name != self.problem.name:
+            reg = plugins.registry()
+            self.problem = reg.create("problem", name)
+            self.parts["problem"] = reg.get("problem", name).provenance()
+            self._labels["problem"] = self._label(self.parts["problem"])
+        self._check_supports(self.problem.name or name)
         if self.policy is not None:
             self._call("policy", self.policy.reset, scenario, rng)
         else:
@@ -164,6 +176,17 @@ class Allocator(Policy[DecisionState]):
             reset = getattr(self.matcher, "reset", None)
             if reset is not None:
                 self._call("matcher", reset)
+
+    def _check_supports(self, problem: str) -> None:
+        """ValueError when a part declares the problems it supports and ``problem`` is not one."""
+        for kind in ("incentive", "matcher", "policy"):
+            part = getattr(self, kind)
+            supported = getattr(part, "problems", None)
+            if part is not None and supported is not None and problem not in supported:
+                raise ValueError(
+                    f"{self._labels[kind]} supports the problems {', '.join(supported)}; the "
+                    f"scenario is a {problem!r} scenario"
+                )
 
     def _call(self, kind: str, method: Any, *args: Any, state: Any = None) -> Any:
         """``method(*args)``; any exception becomes a PluginError naming the part and decision."""
@@ -257,7 +280,7 @@ class Allocator(Policy[DecisionState]):
             scenario,
             self,
             self.seed if seed is None else seed,
-            problem=self.problem,
+            problem=self.fixed_problem,
             name=self.name,
         )
 

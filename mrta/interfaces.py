@@ -52,6 +52,10 @@ class DecisionState(Protocol):
         """Fraction of tasks completed so far (the episode's objective at its end)."""
         ...
 
+    def completed(self) -> np.ndarray:
+        """(N_T,) bool: the tasks completed so far."""
+        ...
+
 
 @runtime_checkable
 class TransportState(DecisionState, Protocol):
@@ -67,7 +71,10 @@ class TransportState(DecisionState, Protocol):
         robot_node, robot_xy, robot_range, robot_payload, robot_next_time, robot_retired:
             (N_R,) destination node, its location (N_R, 2), range (km) and payload (units)
             left on arrival, arrival = next decision time (s), retired flag.
+        robot_failed: (N_R,) bool, robots whose failure time has come (variants).
         task_unreserved, task_delivered: (N_T,) demand not yet reserved / delivered so far.
+        task_released: (N_T,) bool, tasks released by now; nothing of an unreleased task may
+            be used (docs/problem.md, section 3).
         arrival: (N_R, N_T) time robot r would reach task i going there next, s.
         range_margin: (N_R, N_T) range r would have left at the depot after serving i next, km.
         version: a counter that grows whenever a row or column of ``arrival``,
@@ -83,7 +90,9 @@ class TransportState(DecisionState, Protocol):
     robot_payload: np.ndarray
     robot_next_time: np.ndarray
     robot_retired: np.ndarray
+    robot_failed: np.ndarray
     task_unreserved: np.ndarray
+    task_released: np.ndarray
     task_delivered: np.ndarray
     arrival: np.ndarray
     range_margin: np.ndarray
@@ -104,8 +113,6 @@ class TransportState(DecisionState, Protocol):
     def version(self) -> int: ...
 
     def changed_since(self, version: int) -> tuple[np.ndarray, np.ndarray]: ...
-
-    def completed(self) -> np.ndarray: ...
 
 
 #: The state type a plugin reads (contravariant: a plugin for any DecisionState serves all).
@@ -193,10 +200,12 @@ class Problem(ABC, Generic[PS]):
 class IncentiveModel(ABC, Generic[S]):
     """State -> bigraph weights: an (N_R, N_T) float array, >= 0, where 0 means no edge.
 
-    Weights must be 0 wherever ``state.feasible`` is False.
+    Weights must be 0 wherever ``state.feasible`` is False. ``problems``: the names of the
+    Problems it can weigh (None: any, it reads only the DecisionState contract).
     """
 
     name: str = ""
+    problems: tuple[str, ...] | None = None
 
     def reset(self, scenario: Any, rng: np.random.Generator) -> None:
         """Called at the start of every episode (with the episode's seeded generator)."""
@@ -230,9 +239,13 @@ class Matcher(ABC):
 
 
 class Policy(ABC, Generic[S]):
-    """State, deciding robot -> action (0 = depot, i = task i)."""
+    """State, deciding robot -> action (0 = depot, i = task i).
+
+    ``problems``: the names of the Problems it can play (None: any).
+    """
 
     name: str = ""
+    problems: tuple[str, ...] | None = None
 
     def reset(self, scenario: Any, rng: np.random.Generator) -> None:
         """Called at the start of every episode (with the episode's seeded generator)."""

@@ -31,6 +31,8 @@ from scipy.spatial.distance import cdist
 from mrta.files import read_json, write_json
 
 SCENARIO_FORMAT = "mrta-scenario/1"
+#: The Problem a scenario is played under unless it names another (the file key ``problem``).
+DEFAULT_PROBLEM = "collective-transport"
 #: The format of a scenario with at least one variant field.
 SCENARIO_FORMAT_2 = "mrta-scenario/2"
 FORMATS = (SCENARIO_FORMAT, SCENARIO_FORMAT_2)
@@ -154,6 +156,8 @@ class Scenario:
             0 <= release < deadline: task i is unknown before release[i].
         failure: None (no robot fails) or (N_R,) failure times, s, > 0, inf (null in files)
             for a robot that never fails.
+        problem: the registered Problem that plays it (default ``collective-transport``;
+            the file key ``problem``, written only when it is another).
 
     The per-robot and per-task views (``robot_capacity``, ``robot_range``, ``robot_speed``,
     ``robot_failure``, ``task_release``) exist whether or not a variant field was given.
@@ -171,6 +175,7 @@ class Scenario:
     name: str = field(default="", compare=False)
     release: np.ndarray | None = None
     failure: np.ndarray | None = None
+    problem: str = DEFAULT_PROBLEM
     # Derived in __post_init__ (read-only arrays, whether or not a variant field was given):
     robot_capacity: np.ndarray = field(init=False, repr=False, compare=False)
     robot_range: np.ndarray = field(init=False, repr=False, compare=False)
@@ -209,6 +214,8 @@ class Scenario:
         speed, robot_speed = _fleet("robots.speed", self.speed, n_r, unit="speed (km/s)")
         robot_capacity = robot_capacity.astype(np.int64)
         robot_capacity.flags.writeable = False
+        if not isinstance(self.problem, str) or not self.problem:
+            raise _fail("problem", self.problem, "must be a Problem's name (a non-empty string)")
         release = self._release(self.release, deadline)
         failure = self._failure(self.failure, n_r)
         task_xy = np.stack([x, y], axis=1)
@@ -322,6 +329,7 @@ class Scenario:
             and np.array_equal(self.demand, other.demand)
             and np.array_equal(self.deadline, other.deadline)
             and self.n_robots == other.n_robots
+            and self.problem == other.problem
             and self.variant_fields == other.variant_fields
             and np.array_equal(self.robot_capacity, other.robot_capacity)
             and np.array_equal(self.robot_range, other.robot_range)
@@ -336,6 +344,8 @@ class Scenario:
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of this scenario: ``mrta-scenario/1``, or ``/2`` with variants."""
         data = self._dict_v1()
+        if self.problem != DEFAULT_PROBLEM:
+            data["problem"] = self.problem
         if not self.variant_fields:
             return data
         data["format"] = SCENARIO_FORMAT_2
@@ -446,6 +456,7 @@ class Scenario:
             range=robots["range"],
             speed=robots["speed"],
             name=name,
+            problem=data.get("problem", DEFAULT_PROBLEM),
             **variants,
         )
 
@@ -483,6 +494,7 @@ def generate_scenario(
     release_window: tuple[float, float] = (0.0, 300.0),
     failure_fraction: float = 0.0,
     failure_window: tuple[float, float] = (50.0, 400.0),
+    problem: str = DEFAULT_PROBLEM,
 ) -> Scenario:
     """Draw one scenario of the paper's distribution (docs/problem.md, section 1.1), fully seeded.
 
@@ -502,6 +514,7 @@ def generate_scenario(
             ``release_window`` (s); the others at 0.
         failure_fraction: the fraction (0..1) of robots that fail (each with this
             probability), at a time uniform in (low, high] of ``failure_window`` (s).
+        problem: the Problem the scenario names (default ``collective-transport``).
 
     The depot and the tasks are drawn first, exactly as for the plain scenario of the same
     seed; each variant field is drawn afterwards from a stream of its own, so a variant
@@ -570,6 +583,7 @@ def generate_scenario(
         range=values["range"],
         speed=values["speed"],
         name=name,
+        problem=problem,
         **variants,
     )
 

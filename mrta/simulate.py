@@ -23,11 +23,11 @@ from typing import Any
 
 import numpy as np
 
+from mrta import plugins
 from mrta.files import read_json, write_json
 from mrta.interfaces import DEPOT, Policy, Problem
 from mrta.plugins import PluginError
-from mrta.problems.collective_transport import CollectiveTransport
-from mrta.scenario import Scenario, number_field
+from mrta.scenario import DEFAULT_PROBLEM, Scenario, number_field
 
 TRACE_FORMAT = "mrta-trace/1"
 #: An episode warns once its decisions pass this many per robot and task: ordinary episodes take
@@ -122,10 +122,12 @@ def run_episode(
         scenario: the scenario.
         policy: any Policy (an Allocator included).
         seed: seeds the generator handed to ``policy.reset`` (same seed, same trace).
-        problem: the rules (default: collective-transport).
+        problem: the rules (default: the registered Problem the scenario names,
+            ``scenario.problem``, collective-transport unless it says otherwise).
         name: the allocator name written into the trace (default: ``policy.name``).
     """
-    problem = problem or CollectiveTransport()
+    if problem is None:
+        problem = plugins.create("problem", getattr(scenario, "problem", DEFAULT_PROBLEM))
     rng = np.random.default_rng(seed)
     state = problem.reset(scenario)
     label = name or getattr(policy, "name", "") or type(policy).__name__

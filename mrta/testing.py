@@ -29,7 +29,7 @@ import math
 import os
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -512,8 +512,15 @@ def _match_sequence(
 # ---- the trace referee ---------------------------------------------------------------------
 
 
+@runtime_checkable
+class SupportsTrace(Protocol):
+    """What plays an episode and hands out its trace (an :class:`mrta.Episode`)."""
+
+    def to_trace(self) -> dict[str, Any]: ...
+
+
 def check_trace(
-    trace_or_path: Mapping[str, Any] | str | os.PathLike[str] | Any,
+    trace_or_path: Mapping[str, Any] | str | os.PathLike[str] | SupportsTrace,
     *,
     raise_on_error: bool = True,
 ) -> list[str]:
@@ -563,7 +570,7 @@ def check_trace(
     """
     if isinstance(trace_or_path, (str, os.PathLike)):
         data: Any = read_json(Path(trace_or_path))
-    elif hasattr(trace_or_path, "to_trace"):
+    elif isinstance(trace_or_path, SupportsTrace):
         data = trace_or_path.to_trace()
     else:
         data = trace_or_path
@@ -644,6 +651,9 @@ class _Referee:
             sc = scenario if isinstance(scenario, Scenario) else Scenario.from_dict(scenario)
         except ValueError as exc:
             self.errors.append(f"scenario.{exc}")
+            return None
+        except OverflowError:  # an integer beyond float range (Scenario should say so itself)
+            self.errors.append("scenario: holds a number beyond the range of a float")
             return None
         variants = [
             name

@@ -162,18 +162,18 @@ def test_resolve_checkpoint_paths_folders_and_shipped_names(
         resolve_checkpoint("capam", run)
     (run / "model.pt").write_bytes(capam_file.read_bytes())
     assert resolve_checkpoint("capam", run) == run / "model.pt"
-    monkeypatch.setattr(ckpt, "shipped_models", lambda model, package=None: {})
+    monkeypatch.setattr(ckpt, "shipped_models", lambda package: {})
     with pytest.raises(ValueError, match=r"no trained model is shipped.*mrta train capam"):
-        resolve_checkpoint("capam", None)
+        resolve_checkpoint("capam", None, "mrta_plugins.capam")
     with pytest.raises(ValueError, match="neither a file nor a shipped model"):
-        resolve_checkpoint("capam", "nonexistent-name")
+        resolve_checkpoint("capam", "nonexistent-name", "mrta_plugins.capam")
     monkeypatch.setattr(
         ckpt,
         "shipped_models",
-        lambda model, package=None: {"default": capam_file, "small": capam_file},
+        lambda package: {"default": capam_file, "small": capam_file},
     )
-    assert resolve_checkpoint("capam", None) == capam_file
-    assert resolve_checkpoint("capam", "small") == capam_file
+    assert resolve_checkpoint("capam", None, "mrta_plugins.capam") == capam_file
+    assert resolve_checkpoint("capam", "small", "mrta_plugins.capam") == capam_file
     # A shipped default is a drop-in: the plugin loads it with no option.
     policy = Allocator("capam", check=True)
     episode = policy.run(generate_scenario(15, 3, seed=2))
@@ -182,7 +182,7 @@ def test_resolve_checkpoint_paths_folders_and_shipped_names(
 
 def test_shipped_models_are_package_data() -> None:
     for model in ("capam", "bigcam"):
-        shipped = ckpt.shipped_models(model)
+        shipped = ckpt.shipped_models(f"mrta_plugins.{model}")
         assert all(p.suffix == ".pt" and p.parent.name == "models" for p in shipped.values())
 
 

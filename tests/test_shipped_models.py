@@ -13,7 +13,7 @@ from mrta.testing import check_trace
 
 @pytest.mark.parametrize("name", ["bigcam", "capam"])
 def test_shipped_default_decides_out_of_the_box(name):
-    path = shipped_models(name)["default"]
+    path = shipped_models(f"mrta_plugins.{name}")["default"]
     assert path.stat().st_size <= 10 * 2**20  # at most 10 MB
     assert load_checkpoint(path).model == name
     episode = Allocator(name).run(generate_scenario(30, 4, seed=11))

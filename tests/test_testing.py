@@ -10,6 +10,8 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
 from mrta import (
@@ -456,3 +458,55 @@ def test_check_trace_is_documented():
 def test_a_json_round_trip_keeps_the_trace_valid():
     trace = json.loads(json.dumps(TRACE))
     assert check_trace(trace) == []
+
+
+def _paths(node, prefix=()):
+    yield prefix
+    if isinstance(node, dict):
+        for key, value in node.items():
+            yield from _paths(value, (*prefix, key))
+    elif isinstance(node, list):
+        for i, value in enumerate(node[:3]):
+            yield from _paths(value, (*prefix, i))
+
+
+WEIRD = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**400), 10**400),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=4),
+    st.lists(st.integers(-3, 40), max_size=4),
+    st.just({}),
+)
+
+
+@settings(max_examples=300)
+@given(path=st.sampled_from([p for p in _paths(TRACE) if p][:150]), value=WEIRD)
+def test_the_referee_never_crashes_on_a_mutated_trace(path, value):
+    trace = copy.deepcopy(TRACE)
+    node = trace
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    errors = check_trace(trace, raise_on_error=False)  # a list, whatever the values
+    assert isinstance(errors, list) and all(isinstance(e, str) for e in errors)
+
+
+def test_the_referee_judges_mixed_fleets():
+    """Per-robot capacity, range and speed (docs/problem.md, section 3.2, rule 1)."""
+    scenario = generate_scenario(
+        25, 5, seed=2, capacity=(1, 8), range=(1.0, 5.0), speed=(0.005, 0.05)
+    )
+    trace = Allocator("bigmrta").run(scenario).to_trace()
+    assert check_trace(trace) == []
+    robots = trace["scenario"]["robots"]
+    assert len(set(robots["speed"])) > 1 and len(set(robots["capacity"])) > 1
+    robots["speed"] = robots["speed"][1:] + robots["speed"][:1]  # each robot another's speed
+    assert any("the rules give" in e for e in check_trace(trace, raise_on_error=False))
+
+
+def test_release_and_failure_times_are_not_refereed_yet():
+    episode = Allocator("feasrnd").run(generate_scenario(10, 3, seed=0, release_fraction=0.5))
+    with pytest.raises(ValueError, match=r"tasks\.release .* does not judge those rules yet"):
+        check_trace(episode)

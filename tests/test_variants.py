@@ -349,3 +349,57 @@ def test_no_allocator_peeks_at_a_future_failure(name):
             second = allocator.run(Scenario.from_dict(changed), seed=seed)
         before = float(failure.min())
         assert _prefix(first, before) == _prefix(second, before) and _prefix(first, before)
+
+
+# ---- the command line ------------------------------------------------------------------------
+def test_generate_and_run_every_allocator_on_all_variants_from_the_cli(tmp_path):
+    import subprocess
+    import sys
+
+    cli = [sys.executable, "-m", "mrta.cli"]
+    out = tmp_path / "v"
+    args = [
+        *("generate", "--tasks", "20", "--robots", "4", "--seed", "3", "--count", "2"),
+        *("--capacity", "3", "8", "--range", "2", "5", "--speed", "0.005", "0.02"),
+        *("--release-fraction", "0.5", "--release-window", "0", "200"),
+        *("--failure-fraction", "0.5", "--failure-window", "30", "300"),
+        *("--out", str(out)),
+    ]
+    done = subprocess.run([*cli, *args], capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    files = sorted(out.glob("*.json"))
+    assert len(files) == 2
+    scenario = Scenario.load(files[0])
+    assert set(scenario.variant_fields) == {
+        "robots.capacity",
+        "robots.range",
+        "robots.speed",
+        "tasks.release",
+        "robots.failure",
+    }
+    assert scenario == generate_scenario(
+        20,
+        4,
+        seed=3,
+        **{
+            **ALL,
+            "release_window": (0, 200),
+            "failure_window": (30, 300),
+            "capacity": (3, 8),
+            "range": (2, 5),
+        },
+    )
+    for name in ALLOCATORS:
+        run = [*cli, "run", "--allocator", name, "--scenario", str(files[0]), "--json"]
+        done = subprocess.run(run, capture_output=True, text=True, check=False)
+        assert done.returncode == 0, (name, done.stderr)
+        assert 0.0 <= json.loads(done.stdout)["completion_rate"] <= 1.0
+    bad = subprocess.run(
+        [*cli, "generate", "--capacity", "1", "2", "3", "--out", str(tmp_path / "b")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert (
+        bad.returncode == 2 and "--capacity: give one value (the fleet) or LOW HIGH" in bad.stderr
+    )

@@ -71,16 +71,31 @@ def add_generator_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--robots", type=positive_int, default=6, help="N_R (default 6)")
     g.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     g.add_argument(
-        "--capacity", type=positive_int, default=6, help="robot payload C_max, units (default 6)"
+        "--capacity",
+        type=positive_int,
+        nargs="+",
+        default=[6],
+        metavar="C",
+        help="robot payload C_max, units (default 6); LOW HIGH: a mixed fleet, each robot's "
+        "drawn uniformly",
     )
     g.add_argument(
         "--range",
         type=positive_float,
-        default=4.0,
+        nargs="+",
+        default=[4.0],
         dest="range_km",
-        help="robot range Delta_max, km (default 4)",
+        metavar="KM",
+        help="robot range Delta_max, km (default 4); LOW HIGH: per robot, uniform",
     )
-    g.add_argument("--speed", type=positive_float, default=0.01, help="km/s (default 0.01)")
+    g.add_argument(
+        "--speed",
+        type=positive_float,
+        nargs="+",
+        default=[0.01],
+        metavar="KM_S",
+        help="km/s (default 0.01); LOW HIGH: per robot, uniform",
+    )
     g.add_argument(
         "--demand",
         type=positive_int,
@@ -103,17 +118,70 @@ def add_generator_options(parser: argparse.ArgumentParser) -> None:
         default=1.0,
         help="side of the square holding depot and tasks, km (default 1)",
     )
+    v = parser.add_argument_group(
+        "variants (scenario format 2; docs/problem.md, section 3)",
+        "Drawn after the depot and tasks: the same seed gives the plain scenario's tasks.",
+    )
+    v.add_argument(
+        "--release-fraction",
+        type=probability,
+        default=0.0,
+        metavar="F",
+        help="fraction of tasks released after t = 0 (default 0)",
+    )
+    v.add_argument(
+        "--release-window",
+        type=nonnegative_float,
+        nargs=2,
+        default=(0.0, 300.0),
+        metavar=("A", "B"),
+        help="release times uniform in [A, min(B, deadline)), s (default 0 300)",
+    )
+    v.add_argument(
+        "--failure-fraction",
+        type=probability,
+        default=0.0,
+        metavar="F",
+        help="fraction of robots that fail (default 0)",
+    )
+    v.add_argument(
+        "--failure-window",
+        type=nonnegative_float,
+        nargs=2,
+        default=(50.0, 400.0),
+        metavar=("A", "B"),
+        help="failure times uniform in (A, B], s (default 50 400)",
+    )
+
+
+def _fleet_value(option: str, values: Sequence[float]) -> Any:
+    """One value: the fleet's; two: (LOW, HIGH) per-robot draws; else a ValueError."""
+    if len(values) == 1:
+        return values[0]
+    if len(values) == 2:
+        if values[0] > values[1]:
+            raise ValueError(f"{option}: {values[0]} {values[1]} must be LOW HIGH with LOW <= HIGH")
+        return (values[0], values[1])
+    raise ValueError(f"{option}: give one value (the fleet) or LOW HIGH, not {len(values)}")
 
 
 def generator_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    return {
-        "capacity": args.capacity,
-        "range": args.range_km,
-        "speed": args.speed,
+    """``generate_scenario`` keywords from the generator options (variants only when asked)."""
+    kwargs = {
+        "capacity": _fleet_value("--capacity", args.capacity),
+        "range": _fleet_value("--range", args.range_km),
+        "speed": _fleet_value("--speed", args.speed),
         "demand": tuple(args.demand),
         "deadline": tuple(args.deadline),
         "area": args.area,
     }
+    if getattr(args, "release_fraction", 0.0):
+        kwargs["release_fraction"] = args.release_fraction
+        kwargs["release_window"] = tuple(args.release_window)
+    if getattr(args, "failure_fraction", 0.0):
+        kwargs["failure_fraction"] = args.failure_fraction
+        kwargs["failure_window"] = tuple(args.failure_window)
+    return kwargs
 
 
 def plugin_option(text: str) -> tuple[str, str, str]:

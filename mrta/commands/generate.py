@@ -16,7 +16,7 @@ MAX_COUNT = 100_000
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "generate",
-        help="write scenario files (mrta-scenario/1)",
+        help="write scenario files (mrta-scenario/1, or /2 with variants)",
         description="Write COUNT scenario files; file k uses seed SEED + k.",
     )
     add_generator_options(p)

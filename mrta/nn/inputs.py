@@ -140,7 +140,9 @@ def robot_node_features(x: ModelInputs) -> torch.Tensor:
     )
 
 
-def live_inputs(state: TransportState, robot: int | None = None) -> tuple[ModelInputs, torch.Tensor]:
+def live_inputs(
+    state: TransportState, robot: int | None = None
+) -> tuple[ModelInputs, torch.Tensor]:
     """The inputs of ``state`` (B = 1) restricted to its live tasks, and their indices."""
     x = from_state(state, robot)
     live = torch.nonzero(x.task_mask[0]).flatten()

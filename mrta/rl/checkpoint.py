@@ -23,8 +23,8 @@ network the hyperparameters describe must be the one the file's weights fill, ch
 torch's meta device).
 
 Shipped models are package data: ``<package>/models/<name>.pt`` of the plugin's package
-(``mrta_plugins.<model>`` for the built-ins); the plugins resolve ``checkpoint=None`` to the
-shipped ``default`` model.
+(``mrta_plugins.capam`` for CapAM); the plugins resolve ``checkpoint=None`` to the shipped
+``default`` model.
 """
 
 from __future__ import annotations
@@ -211,6 +211,13 @@ def network_skeleton(
         raise ValueError(
             f"{source}: architecture {arch} does not fit {name} ({exc}): incompatible"
         ) from None
+    except ValueError:
+        raise  # the network's own check of a hyperparameter
+    except Exception as exc:  # fail closed: a size that cannot be checked is not trusted
+        raise ValueError(
+            f"{source}: {name}(**{arch}) cannot be built on torch's meta device to check its "
+            f"size first ({type(exc).__name__}: {exc})"
+        ) from None
     tensors = chain(skeleton.parameters(), skeleton.buffers())
     size = sum(t.numel() * t.element_size() for t in tensors)
     if size > MAX_BYTES:
@@ -299,11 +306,11 @@ def model_checkpoint(
 
 
 # ---- shipped models -----------------------------------------------------------------------
-def shipped_models(model: str, package: str | None = None) -> dict[str, Path]:
-    """The models shipped in ``package``'s ``models/`` folder (default: the built-in
-    ``mrta_plugins.<model>``), by name."""
+def shipped_models(package: str) -> dict[str, Path]:
+    """The models shipped in the ``models/`` folder of the (plugin) package ``package``, by
+    name (``{"default": .../models/default.pt}``)."""
     try:
-        folder = resources.files(package or f"mrta_plugins.{model}") / "models"
+        folder = resources.files(package) / "models"
     except ModuleNotFoundError:
         return {}
     if not folder.is_dir():
@@ -324,7 +331,7 @@ def resolve_checkpoint(
     its ``model.pt`` (the final model of ``mrta train --out FOLDER``); any other plain name is
     a shipped model (of ``package``, as :func:`shipped_models`).
     """
-    shipped = shipped_models(model, package)
+    shipped = shipped_models(package) if package else {}
     how = (
         f"train one with `mrta train {model} --out runs/{model}` and pass "
         f"checkpoint='runs/{model}/model.pt' (mrta run --allocator {model} --checkpoint "
@@ -335,7 +342,7 @@ def resolve_checkpoint(
             return shipped["default"]
         raise ValueError(
             f"{model}: no trained model is shipped with this installation "
-            f"({package or f'mrta_plugins.{model}'}: models/default.pt is missing); {how}"
+            f"({package or 'no package'}: models/default.pt is missing); {how}"
         )
     path = Path(checkpoint)
     if path.is_file():

@@ -42,6 +42,7 @@ class ExpertIncentive(IncentiveModel[TransportState]):
     """
 
     name = "bigmrta"
+    problems = ("collective-transport",)
     label = "BiG-MRTA"  # how reports name it
 
     def __init__(self, alpha: float = 550.0) -> None:
