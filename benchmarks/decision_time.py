@@ -95,7 +95,7 @@ class Row:
         totals = [float(x.sum()) for x in self.times]
         base = self.allocator.split("+")[0]  # "bigmrta+scipy": the paper's bigmrta figures
         paper = paper_figures.table_i(self.n_tasks, self.n_robots, base)
-        out = {
+        out: dict[str, Any] = {
             "allocator": self.allocator,
             "n_tasks": self.n_tasks,
             "n_robots": self.n_robots,
@@ -217,6 +217,7 @@ def record_bigraphs(n_t: int, n_r: int, seed: int, every: int) -> list[np.ndarra
     """The positive-edge sub-bigraphs BiG-MRTA's matcher solves in one episode (every k-th)."""
     allocator = Allocator("bigmrta")
     matcher = allocator.matcher
+    assert matcher is not None  # an incentive allocator has one
     seen: list[np.ndarray] = []
     calls = [0]
     inner = matcher.match
@@ -257,7 +258,7 @@ def _sparse(w: np.ndarray) -> float:
 
 
 def _lapjv(w: np.ndarray) -> float:
-    import lap  # optional: only timed when installed
+    import lap  # type: ignore[import-not-found]  # optional: timed only when installed
 
     _, x, _ = lap.lapjv(-w, extend_cost=True)
     rows = np.flatnonzero(x >= 0)
@@ -421,7 +422,7 @@ def read_csv(paths: Sequence[Path]) -> tuple[list[dict[str, Any]], dict[str, Any
             raise ValueError(f"{path}: cannot read ({exc.strerror})") from None
         for k, record in enumerate(records):
             try:
-                row = {
+                row: dict[str, Any] = {
                     key: (
                         value
                         if key == "allocator"

@@ -200,7 +200,8 @@ class Problem(ABC, Generic[PS]):
 class IncentiveModel(ABC, Generic[S]):
     """State -> bigraph weights: an (N_R, N_T) float array, >= 0, where 0 means no edge.
 
-    Weights must be 0 wherever ``state.feasible`` is False. ``problems``: the names of the
+    Weights off the feasibility mask (``state.feasible`` False) are ignored: the Allocator
+    removes those edges whatever the incentive says. ``problems``: the names of the
     Problems it can weigh (None: any, it reads only the DecisionState contract).
     """
 

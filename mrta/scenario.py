@@ -65,7 +65,10 @@ def number_field(
     """One finite real number from a JSON value; booleans and strings are refused."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise _fail(name, value, "must be a number")
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:  # an int beyond the float range
+        raise _fail(name, value, f"is out of range (|value| <= {MAX_MAGNITUDE:g})") from None
     if not math.isfinite(number):
         raise _fail(name, value, "must be finite")
     if abs(number) > MAX_MAGNITUDE:
@@ -96,7 +99,10 @@ def _vector(
         where = f"{name}[{i}]"
         if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
             raise _fail(where, value, "must be a number")
-        number = float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # an int beyond the float range
+            raise _fail(where, value, f"is out of range (|value| <= {MAX_MAGNITUDE:g})") from None
         if not math.isfinite(number):
             raise _fail(where, value, "must be finite")
         if abs(number) > MAX_MAGNITUDE:

@@ -541,7 +541,13 @@ def check_trace(
       scenario's speed;
     - the end: every robot has retired at the depot, ``completed`` lists exactly the tasks
       whose whole demand was reserved (hence delivered by the deadline), ``completion_rate``
-      is their fraction.
+      is their fraction;
+    - the variants (docs/problem.md, section 3): each robot's own capacity, range and speed;
+      no task served before its release; no decision at or after a robot's failure, and a
+      delivery that had not landed by then handed back (not counted as landed); a robot at
+      the depot with nothing feasible waits for the next release or failure (a record with
+      action 0) and retires only when none is to come; a chosen wait lasts until the next
+      later event of any kind.
 
     Times and ranges are compared within 1e-9 (relative, at least 1e-9 s or km absolute).
 
@@ -558,9 +564,7 @@ def check_trace(
 
     Raises:
         CheckError: the trace breaks a rule (with ``raise_on_error``); ``.errors`` lists them.
-        ValueError: the path cannot be read as JSON (there is no trace to referee), or the
-            scenario has release or failure times (docs/problem.md, section 3), whose rules the
-            referee does not judge yet (per-robot capacity, range and speed it does).
+        ValueError: the path cannot be read as JSON (there is no trace to referee).
 
     Example::
 
@@ -655,16 +659,6 @@ class _Referee:
         except OverflowError:  # an integer beyond float range (Scenario should say so itself)
             self.errors.append("scenario: holds a number beyond the range of a float")
             return None
-        variants = [
-            name
-            for name, attr in (("tasks.release", "release"), ("robots.failure", "failure"))
-            if getattr(sc, attr, None) is not None
-        ]
-        if variants:
-            raise ValueError(
-                f"check_trace: the scenario has {' and '.join(variants)} (docs/problem.md, "
-                "section 3): the referee does not judge those rules yet"
-            )
         self.sc = sc
         if not isinstance(data["allocator"], str):
             self.errors.append(f"allocator: {data['allocator']!r} is not a string")
@@ -729,6 +723,20 @@ class _Referee:
         self.retired = [False] * n_r
         self.unreserved = list(self.demand)
         self.reserved = [0] * n_t
+        # The variants (docs/problem.md, section 3): releases and failures are events, in
+        # time order, a failure before a release at the same time; each is applied before
+        # any decision at its time.
+        release = [float(v) for v in sc.task_release]
+        failure = [float(v) for v in sc.robot_failure]
+        self.released = [r <= 0.0 for r in release]
+        self.failure = failure
+        self.failed = [False] * n_r
+        self.target = [-1] * n_r  # the task each robot's last trip delivers to, -1 none
+        self.load = [0] * n_r  # what it delivers there
+        events = [(f, 0, r) for r, f in enumerate(failure) if math.isfinite(f)]
+        events += [(t, 1, i) for i, t in enumerate(release) if t > 0.0]
+        self.events = sorted(events)
+        self.next_event = 0
 
         for k, record in enumerate(records):
             robot, time = record[0], record[1]
@@ -767,19 +775,54 @@ class _Referee:
         (ax, ay), (bx, by) = self.xy[a], self.xy[b]
         return math.hypot(ax - bx, ay - by)
 
+    def _active(self, r: int) -> bool:
+        return not (self.retired[r] or self.failed[r])
+
     def _next(self) -> int | None:
-        """The next robot to decide: earliest arrival among the active, ties to lowest index."""
-        best = None
-        for r, t in enumerate(self.next_time):
-            if not self.retired[r] and (best is None or t < self.next_time[best]):
-                best = r
-        return best
+        """The next robot to decide: earliest arrival among the active, ties to lowest index,
+        once every release and failure due by then has been applied."""
+        while True:
+            best = None
+            for r, t in enumerate(self.next_time):
+                if self._active(r) and (best is None or t < self.next_time[best]):
+                    best = r
+            if best is None:
+                return None
+            if self.next_event < len(self.events):
+                when = self.events[self.next_event][0]
+                if when <= self.next_time[best]:
+                    self._apply_event()
+                    continue
+            return best
+
+    def _apply_event(self) -> None:
+        when, kind, index = self.events[self.next_event]
+        self.next_event += 1
+        if kind == 1:  # a release
+            self.released[index] = True
+            return
+        robot = index  # a failure: a delivery not landed by then goes back to its task
+        if not self._active(robot):
+            return
+        task = self.target[robot]
+        if task >= 0 and self.next_time[robot] > when:
+            self.unreserved[task] += self.load[robot]
+            self.reserved[task] -= self.load[robot]
+        self.target[robot], self.load[robot] = -1, 0
+        self.failed[robot] = True
+
+    def _event_after(self, t: float) -> float | None:
+        """The time of the next release or failure strictly after ``t``, s (None: none)."""
+        for when, _, _ in self.events[self.next_event :]:
+            if when > t:
+                return when
+        return None
 
     def _later_robot(self, robot: int) -> float | None:
         """The next decision time of another active robot strictly after ``robot``'s, s."""
         t = self.next_time[robot]
         later = [
-            u for r, u in enumerate(self.next_time) if r != robot and not self.retired[r] and u > t
+            u for r, u in enumerate(self.next_time) if r != robot and self._active(r) and u > t
         ]
         return min(later) if later else None
 
@@ -788,6 +831,8 @@ class _Referee:
         time and range limits loosened by ``slack`` (relative; negative tightens)."""
         i, p = action - 1, self.node[robot]
         why = []
+        if not self.released[i]:
+            why.append(f"task {action} is not released yet (at {self.sc.task_release[i]:.6g} s)")
         if self.unreserved[i] <= 0:
             why.append(f"task {action} has no demand left to reserve")
         if self.payload[robot] <= 0:
@@ -811,6 +856,8 @@ class _Referee:
         feasible task, or waiting there with no later robot to wait for."""
         if self.node[robot] != DEPOT:
             return False
+        if self._event_after(self.next_time[robot]) is not None:
+            return False  # a release or a failure is still to come: it waits (a record)
         tasks = range(1, len(self.deadline) + 1)
         nothing = not any(not self._feasible(robot, a, -1e-9) for a in tasks)
         if nothing or self._later_robot(robot) is None:
@@ -829,6 +876,12 @@ class _Referee:
                     f"t={self.next_time[turn]:.6g} s (earliest arrival, ties to the lowest index)",
                     stop=desync,
                 )
+        if self.failed[robot]:
+            self._fail(
+                f"{where}: robot {robot} failed at t={self.failure[robot]:.6g} s: it takes no "
+                "decision at or after its failure",
+                stop=desync,
+            )
         if self.retired[robot]:
             self._fail(
                 f"{where}: robot {robot} has retired (or had to): it takes no decision",
@@ -845,16 +898,28 @@ class _Referee:
                 stop="the decision times no longer follow the rules",
             )
         t, p = self.next_time[robot], self.node[robot]
+        self.target[robot], self.load[robot] = -1, 0  # its last delivery has landed
         if action == DEPOT:
             if delivered != 0:
                 self._fail(f"{where}: going to the depot reserves {delivered} units, not 0")
             if p == DEPOT:  # waiting at the depot
-                expected = self._later_robot(robot)
                 tasks = range(1, len(self.deadline) + 1)
-                if all(self._feasible(robot, a, 1e-9) for a in tasks):
-                    self._fail(f"{where}: no feasible task at the depot: it retires, no record")
+                nothing = all(self._feasible(robot, a, 1e-9) for a in tasks)
+                event = self._event_after(t)
+                later = self._later_robot(robot)
+                if nothing:  # a forced wait, until the next release or failure
+                    expected = event
+                    if event is None:
+                        self._fail(
+                            f"{where}: no feasible task at the depot and no release or failure "
+                            "to come: it retires, no record"
+                        )
+                else:  # a chosen wait: until the next later event of any kind
+                    times = [u for u in (later, event) if u is not None]
+                    expected = min(times) if times else None
+                    if expected is None:
+                        self._fail(f"{where}: waits with no later robot: it retires, no record")
                 if expected is None:
-                    self._fail(f"{where}: waits with no later robot: it retires, no record")
                     expected = arrival
             else:
                 leg = self.d(p, DEPOT)
@@ -879,6 +944,7 @@ class _Referee:
                 )
             self.unreserved[i] -= q
             self.reserved[i] += q
+            self.target[robot], self.load[robot] = i, q
             self.payload[robot] -= q
             self.range_left[robot] -= self.d(p, action)
             expected = t + self.d(p, action) / self.speed[robot]

@@ -170,3 +170,35 @@ def test_the_referee_catches_broken_traces(tamper):
         trace["completed"] = trace["completed"][1:]
     with pytest.raises(AssertionError):
         check_trace(trace)
+
+
+def test_a_copy_plays_ahead_without_touching_the_original():
+    problem = CollectiveTransport()
+    scenario = generate_scenario(30, 4, seed=2)
+    state = problem.reset(scenario)
+    policy = Allocator("bigmrta")
+    policy.reset(scenario, np.random.default_rng(0))
+    for robot, has_choice in problem.decisions(state):
+        problem.step(state, robot, policy.decide(state, robot) if has_choice else DEPOT)
+        if state.time > 100:
+            break
+    before = {k: np.array(v) for k, v in vars(state).items() if isinstance(v, np.ndarray)}
+    copy = state.copy()
+    for robot, has_choice in problem.decisions(copy):
+        problem.step(copy, robot, policy.decide(copy, robot) if has_choice else DEPOT)
+    assert copy.robot == -1 and state.robot >= 0
+    for key, value in before.items():
+        assert np.array_equal(getattr(state, key), value), key
+    assert not copy.feasible.flags.writeable and copy.feasible.base is not state.feasible.base
+
+
+def test_a_known_only_copy_never_sees_future_releases_or_failures():
+    problem = CollectiveTransport()
+    scenario = generate_scenario(20, 3, seed=1, release_fraction=0.8, failure_fraction=1.0)
+    state = problem.reset(scenario)
+    problem.next_robot(state)
+    copy = state.copy(known_only=True)
+    for robot, _ in problem.decisions(copy):
+        problem.step(copy, robot, DEPOT)
+    assert not copy.robot_failed.any()
+    assert np.array_equal(copy.task_released, state.task_released)

@@ -53,15 +53,7 @@ NN_IMPORTERS = ("mrta.rl", NN)
 PACKAGE = "mrta"
 
 #: Known violations: (importer, imported) -> why, for the lead to fix.
-KNOWN: dict[tuple[str, str], str] = {
-    ("mrta.rl.train", PACKAGE): (
-        "`import mrta` for mrta.__version__: read importlib.metadata.version('mrta') instead"
-    ),
-    ("mrta.rl.checkpoint", "mrta_plugins"): (
-        "resources.files(package or f'mrta_plugins.{model}'): the core names the built-ins' "
-        "package; the learned model's registration should hand its package over"
-    ),
-}
+KNOWN: dict[tuple[str, str], str] = {}
 
 RANK = {prefix: rank for rank, (_, prefixes) in enumerate(LAYERS) for prefix in prefixes}
 LAYER_NAME = {prefix: name for name, prefixes in LAYERS for prefix in prefixes}

@@ -167,3 +167,15 @@ def test_a_symlinked_scenario_is_read_and_written_through(tmp_path):
     other = generate_scenario(5, 2, seed=2)
     other.save(link)
     assert link.is_symlink() and Scenario.load(real) == other
+
+
+@pytest.mark.parametrize("path", ["tasks.y", "robots.range"])
+def test_an_integer_beyond_the_float_range_is_a_clean_error(path):
+    data = _valid()
+    where, key = path.split(".")
+    if where == "tasks":
+        data[where][key][0] = 10**400
+    else:
+        data[where][key] = 10**400
+    with pytest.raises(ValueError, match="is out of range"):
+        Scenario.from_dict(data)

@@ -506,7 +506,108 @@ def test_the_referee_judges_mixed_fleets():
     assert any("the rules give" in e for e in check_trace(trace, raise_on_error=False))
 
 
-def test_release_and_failure_times_are_not_refereed_yet():
-    episode = Allocator("feasrnd").run(generate_scenario(10, 3, seed=0, release_fraction=0.5))
-    with pytest.raises(ValueError, match=r"tasks\.release .* does not judge those rules yet"):
-        check_trace(episode)
+VARIANTS = {
+    "mixed": {"capacity": (2, 9), "speed": (0.005, 0.02), "range": (1.0, 5.0)},
+    "dynamic": {"release_fraction": 0.6},
+    "faults": {"failure_fraction": 0.7, "failure_window": (20.0, 200.0)},
+    "all": {
+        "capacity": (2, 9),
+        "speed": (0.005, 0.02),
+        "release_fraction": 0.5,
+        "failure_fraction": 0.5,
+        "failure_window": (20.0, 300.0),
+    },
+}
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+@pytest.mark.parametrize("name", ["bigmrta", "feasrnd"])
+def test_the_referee_accepts_every_variant_episode(name, variant):
+    for seed in range(4):
+        scenario = generate_scenario(15, 4, seed=seed, **VARIANTS[variant])
+        assert check_trace(Allocator(name).run(scenario, seed=seed)) == []
+
+
+def _variant_trace(**variants):
+    for seed in range(50):
+        scenario = generate_scenario(12, 3, seed=seed, **variants)
+        trace = Allocator("bigmrta").run(scenario).to_trace()
+        yield scenario, trace
+
+
+def test_the_referee_catches_a_robot_deciding_after_its_failure():
+    for scenario, trace in _variant_trace(failure_fraction=1.0, failure_window=(20.0, 100.0)):
+        failed = [r for r in range(3) if np.isfinite(scenario.robot_failure[r])]
+        robot = failed[0]
+        last = max(d["time"] for d in trace["decisions"])
+        phi = float(scenario.robot_failure[robot])
+        if last <= phi:
+            continue
+        bad = copy.deepcopy(trace)
+        bad["decisions"].append(
+            {"time": last, "robot": robot, "action": 0, "delivered": 0, "arrival": last}
+        )
+        errors = check_trace(bad, raise_on_error=False)
+        assert any("failed at" in e for e in errors), errors
+        return
+    pytest.fail("no scenario with a failure before the last decision")
+
+
+def test_the_referee_catches_a_task_served_before_its_release():
+    for scenario, trace in _variant_trace(release_fraction=0.7, release_window=(50.0, 300.0)):
+        found = [
+            (k, late)
+            for k, d in enumerate(trace["decisions"])
+            if d["action"]
+            for late in range(12)
+            if scenario.task_release[late] > d["time"]
+        ]
+        if not found:
+            continue
+        k, late = found[0]
+        bad = copy.deepcopy(trace)
+        bad["decisions"][k]["action"] = late + 1
+        errors = check_trace(bad, raise_on_error=False)
+        assert any("not released yet" in e for e in errors), errors
+        return
+    pytest.fail("no scenario to tamper with")
+
+
+def test_the_referee_catches_a_returned_delivery_counted_as_landed():
+    for scenario, trace in _variant_trace(failure_fraction=1.0, failure_window=(5.0, 60.0)):
+        fail = scenario.robot_failure
+        lost = {
+            d["action"]
+            for d in trace["decisions"]
+            if d["action"] and d["time"] < fail[d["robot"]] < d["arrival"]
+        }
+        lost -= set(trace["completed"])
+        if not lost:
+            continue
+        bad = copy.deepcopy(trace)
+        bad["completed"] = sorted(set(bad["completed"]) | {min(lost)})
+        bad["completion_rate"] = len(bad["completed"]) / 12
+        errors = check_trace(bad, raise_on_error=False)
+        assert any("completed: differs from a recount" in e for e in errors), errors
+        return
+    pytest.fail("no scenario with a lost delivery")
+
+
+def test_the_referee_catches_a_robot_retiring_while_a_release_is_to_come():
+    for scenario, trace in _variant_trace(release_fraction=0.5, release_window=(150.0, 400.0)):
+        waits = [
+            k
+            for k, d in enumerate(trace["decisions"])
+            if d["action"] == 0 and d["arrival"] in set(scenario.task_release.tolist())
+        ]
+        if not waits:
+            continue
+        robot = trace["decisions"][waits[0]]["robot"]
+        bad = copy.deepcopy(trace)
+        bad["decisions"] = [  # the robot "retires" at its forced wait: no more records
+            d for k, d in enumerate(bad["decisions"]) if k < waits[0] or d["robot"] != robot
+        ]
+        errors = check_trace(bad, raise_on_error=False)
+        assert errors, "a robot retired although a release was still to come"
+        return
+    pytest.fail("no scenario with a forced wait for a release")

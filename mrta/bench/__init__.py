@@ -3,11 +3,12 @@
     >>> from mrta.bench import BenchmarkConfig, run_benchmark
     >>> result = run_benchmark(BenchmarkConfig(count=5, allocators=["bigmrta", "feasrnd"]))
     ... # doctest: +SKIP
-    >>> print(result.tables())  # doctest: +SKIP
+    >>> print(result.summary())  # doctest: +SKIP
 
-Modules: ``grid`` (sizes, scenario sets, seeds), ``runner`` (jobs and backends), ``results``
-(the CSV), ``stats`` (statistics and paired tests), ``report`` (markdown, Table I), ``plots``
-(PNG figures), ``benchmark`` (the whole run).
+Modules: ``grid`` (sizes, scenario sets, seeds), ``runner`` (jobs, backends, time limits),
+``results`` (the CSV), ``stats`` (statistics and paired tests), ``report`` (markdown, the
+terminal summary), ``paper`` (the paper's Table I), ``plots`` (figures, ``ax=None`` panels),
+``benchmark`` (the whole run: saved rows, resume checks, Ctrl-C).
 """
 
 from mrta.bench.benchmark import (

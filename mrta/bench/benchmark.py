@@ -473,7 +473,7 @@ def run_benchmark(
     if saved and config.overwrite:
         for name in OUTPUT_FILES:
             target = out / name
-            if target.is_file() or target.is_symlink():
+            if target.is_file() and not target.is_symlink():  # a link is kept: rewritten
                 target.unlink()
         say(f"overwriting the {len(saved)} rows of {csv_path}")
     write_json(run_path, settings, indent=1)

@@ -321,6 +321,8 @@ class Execution:
         self.timeout = timeout
         self._stopping = False
         self._closed = False
+        #: An error met while other rows came back: raised by the next ``poll``.
+        self._error: JobError | None = None
 
     @property
     def running(self) -> int:
@@ -329,16 +331,40 @@ class Execution:
 
     @property
     def finished(self) -> bool:
-        """Nothing runs and nothing more will start."""
-        return self.running == 0 and (self._stopping or self._closed or not self._todo)
+        """Nothing runs, nothing more will start, and no error is left to raise."""
+        return (
+            self._error is None
+            and self.running == 0
+            and (self._stopping or self._closed or not self._todo)
+        )
 
     def stop(self) -> None:
         """Start no new episode; the running ones finish and their rows come back."""
         self._stopping = True
 
     def poll(self, timeout: float = POLL_S) -> list[dict[str, Any]]:
-        """The rows finished now (waits up to ``timeout`` seconds for one)."""
+        """The rows finished now (waits up to ``timeout`` seconds for one).
+
+        Raises JobError when an episode failed or its worker died; rows that finished at the
+        same moment are returned first, and the error comes with the next call.
+        """
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error
+        return self._poll(timeout)
+
+    def _poll(self, timeout: float) -> list[dict[str, Any]]:
         raise NotImplementedError
+
+    def _rows_then(
+        self, rows: list[dict[str, Any]], errors: list[JobError]
+    ) -> list[dict[str, Any]]:
+        """``rows``; the first of ``errors`` is raised now if there is no row, else next poll."""
+        if errors:
+            if not rows:
+                raise errors[0]
+            self._error = errors[0]
+        return rows
 
     def close(self) -> None:
         """Stop at once: kill what runs, start nothing more."""
@@ -422,7 +448,7 @@ class _Serial(Execution):
     def running(self) -> int:
         return self._running
 
-    def poll(self, timeout: float = POLL_S) -> list[dict[str, Any]]:
+    def _poll(self, timeout: float) -> list[dict[str, Any]]:
         if self._stopping or self._closed or not self._todo:
             return []
         job = self._todo.popleft()
@@ -515,7 +541,7 @@ class _Processes(Execution):
         except OSError:
             self._crashed(worker)
 
-    def poll(self, timeout: float = POLL_S) -> list[dict[str, Any]]:
+    def _poll(self, timeout: float) -> list[dict[str, Any]]:
         if self._closed:
             return []
         self._hand_out()
@@ -530,10 +556,14 @@ class _Processes(Execution):
                     wait_s = min(wait_s, w.started + self.timeout - now)
             wait_s = max(wait_s, 0.0)
         ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy], wait_s))
-        rows = []
+        rows, errors = [], []
         for w in busy:
             if w.conn in ready or w.process.sentinel in ready:
-                row = self._receive(w)
+                try:
+                    row = self._receive(w)
+                except JobError as exc:
+                    errors.append(exc)
+                    continue
                 if row is not None:
                     rows.append(row)
         if self.timeout is not None:
@@ -543,7 +573,7 @@ class _Processes(Execution):
                     job = w.job
                     self._kill(w)
                     rows.append(timeout_row(job, allocator_plugins(job.allocator, job.options)))
-        return rows
+        return self._rows_then(rows, errors)
 
     def _receive(self, worker: _Worker) -> dict[str, Any] | None:
         """The row a worker sent, None if it sent none yet; JobError if it failed or died."""
@@ -644,7 +674,7 @@ class _Ray(Execution):
     def running(self) -> int:
         return len(self._pending)
 
-    def poll(self, timeout: float = POLL_S) -> list[dict[str, Any]]:
+    def _poll(self, timeout: float) -> list[dict[str, Any]]:
         if self._closed:
             return []
         while not self._stopping and self._todo and len(self._pending) < self._size:
@@ -662,7 +692,7 @@ class _Ray(Execution):
         if done and rest:
             more, _ = ray.wait(rest, num_returns=len(rest), timeout=0)
             done += more
-        rows = []
+        rows, errors = [], []
         for ref in done:
             job, _ = self._pending.pop(ref)
             try:
@@ -670,13 +700,17 @@ class _Ray(Execution):
             except ray.exceptions.RayTaskError as exc:
                 cause = getattr(exc, "cause", None)
                 if isinstance(cause, JobError):
-                    raise JobError(str(cause)) from None
-                raise JobError(f"{job.describe()}: {type(exc).__name__}: {exc}") from None
+                    errors.append(JobError(str(cause)))
+                else:
+                    errors.append(JobError(f"{job.describe()}: {type(exc).__name__}: {exc}"))
             except ray.exceptions.RayError as exc:  # the worker died (segfault, OOM kill)
-                raise JobError(
-                    f"{job.describe()}: the Ray worker died while playing it "
-                    f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
-                ) from None
+                what = str(exc).splitlines()[0] if str(exc) else ""
+                errors.append(
+                    JobError(
+                        f"{job.describe()}: the Ray worker died while playing it "
+                        f"({type(exc).__name__}: {what})"
+                    )
+                )
         if self.timeout is not None:
             now = time.monotonic()
             for ref, (job, submitted) in list(self._pending.items()):
@@ -684,7 +718,7 @@ class _Ray(Execution):
                     ray.cancel(ref, force=True)
                     del self._pending[ref]
                     rows.append(timeout_row(job, allocator_plugins(job.allocator, job.options)))
-        return rows
+        return self._rows_then(rows, errors)
 
     def close(self) -> None:
         if self._closed:

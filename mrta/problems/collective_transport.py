@@ -34,7 +34,7 @@ the decision (the other robots' decision times), never a future release or failu
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -144,6 +144,57 @@ class State:
         self.feasible = _readonly(self._feasible)
         for r in range(n_r):
             self._update_row(r)
+
+    # ---- copies ---------------------------------------------------------------------------------
+    _SHARED: ClassVar[tuple[str, ...]] = (
+        "scenario",
+        "n_tasks",
+        "n_robots",
+        "node_xy",
+        "dist",
+        "_home",
+        "_speed",
+        "_travel_time",
+        "_release_order",
+        "_failure_order",
+    )
+    _VIEWS: ClassVar[dict[str, str]] = {
+        "robot_node": "_node",
+        "robot_xy": "_xy",
+        "robot_range": "_range",
+        "robot_payload": "_payload",
+        "robot_next_time": "_next_time",
+        "robot_retired": "_retired",
+        "robot_failed": "_failed",
+        "task_released": "_released",
+        "task_unreserved": "_unreserved",
+        "task_delivered": "_delivered",
+        "arrival": "_arrival",
+        "range_margin": "_margin",
+        "feasible": "_feasible",
+    }
+
+    def copy(self, *, known_only: bool = False) -> State:
+        """An independent copy to play ahead from (a planner's what-if), O(N_R N_T).
+
+        With ``known_only`` the copy knows only what an allocator may know now (docs/problem.md,
+        section 3): tasks not released yet are never released in it and no future failure
+        happens, so a rollout from it uses nothing that is not yet known. Playing the copy
+        never changes this state. Incremental incentives see a new object and recompute.
+        """
+        new = object.__new__(State)
+        for key, value in self.__dict__.items():
+            if key in self._SHARED or key in self._VIEWS:
+                continue
+            new.__dict__[key] = value.copy() if isinstance(value, np.ndarray) else value
+        for key in self._SHARED:
+            new.__dict__[key] = self.__dict__[key]
+        for view, array in self._VIEWS.items():
+            new.__dict__[view] = _readonly(new.__dict__[array])
+        if known_only and self._events:
+            new._next_release = self._release_order.size
+            new._next_failure = self._failure_order.size
+        return new
 
     # ---- derived, read-only ----------------------------------------------------------------
     @property

@@ -26,13 +26,14 @@ from gymnasium import spaces
 from mrta import plugins
 from mrta.env import CollectiveTransportEnv
 from mrta.interfaces import DEPOT, Matcher, TransportState
+from mrta.rl.learned import ACTION_KINDS
 from mrta.scenario import Scenario
 
 #: Observation keys of the core env that the networks do not read.
 DROPPED_KEYS = ("task_adjacency", "robot_adjacency")
 #: Log-weights are clipped to +-LOG_WEIGHT_LIMIT before exp (finite weights, no overflow).
 LOG_WEIGHT_LIMIT = 60.0
-ACTIONS = ("task", "bigraph")
+ACTIONS = ACTION_KINDS
 
 
 class TrainingEnv(gym.Env):

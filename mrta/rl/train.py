@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import importlib.metadata
 import io
 import json
 import math
@@ -55,7 +56,6 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
-import mrta
 from mrta.files import atomic_write, read_json, write_json
 from mrta.memory import HEADROOM, available_bytes, episode_bytes
 from mrta.rl.checkpoint import (
@@ -401,11 +401,19 @@ def _set_rng_state(tensors: dict[str, torch.Tensor], saved: dict[str, Any]) -> N
     random.setstate((py[0], tuple(py[1]), py[2]))
 
 
+def _mrta_version() -> str:
+    """mrta's version, from the installed metadata (the one place it lives)."""
+    try:
+        return importlib.metadata.version("mrta")
+    except importlib.metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
 def versions() -> dict[str, str]:
     import stable_baselines3
 
     return {
-        "mrta": mrta.__version__,
+        "mrta": _mrta_version(),
         "torch": torch.__version__,
         "stable_baselines3": stable_baselines3.__version__,
         "numpy": np.__version__,
