@@ -23,7 +23,7 @@ $(VENV)/.installed: pyproject.toml
 setup: $(VENV)/.installed
 
 demo: setup
-	$(VENV)/bin/mrta benchmark --quick --out results/quick
+	$(VENV)/bin/mrta benchmark --quick --overwrite --out results/quick
 
 # The gate: ruff (lint and format) and mypy, the same checks as .pre-commit-config.yaml.
 lint: setup

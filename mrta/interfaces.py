@@ -202,10 +202,12 @@ class IncentiveModel(ABC, Generic[S]):
 
     Weights off the feasibility mask (``state.feasible`` False) are ignored: the Allocator
     removes those edges whatever the incentive says. ``problems``: the names of the
-    Problems it can weigh (None: any, it reads only the DecisionState contract).
+    Problems it can weigh (None: any, it reads only the DecisionState contract). ``label``:
+    how reports and plots name it (default: its name).
     """
 
     name: str = ""
+    label: str = ""
     problems: tuple[str, ...] | None = None
 
     def reset(self, scenario: Any, rng: np.random.Generator) -> None:
@@ -242,10 +244,12 @@ class Matcher(ABC):
 class Policy(ABC, Generic[S]):
     """State, deciding robot -> action (0 = depot, i = task i).
 
-    ``problems``: the names of the Problems it can play (None: any).
+    ``problems``: the names of the Problems it can play (None: any). ``label``: how reports
+    and plots name it (default: its name).
     """
 
     name: str = ""
+    label: str = ""
     problems: tuple[str, ...] | None = None
 
     def reset(self, scenario: Any, rng: np.random.Generator) -> None:

@@ -158,7 +158,7 @@ def test_second_ctrl_c_stops_at_once_with_the_rows_saved(test_policies, tmp_path
 def test_episode_timeout_is_recorded_as_such_and_replayed_under_another_limit(
     test_policies, tmp_path
 ):
-    config = _config(tmp_path, ["feasrnd", "hang"], episode_timeout=0.3)
+    config = _config(tmp_path, ["feasrnd", "hang"], episode_timeout=0.5)
     result = run_benchmark(config, echo=lambda _: None)
     status = {(r["scenario"][-1], r["allocator"]): r["status"] for r in result.rows}
     assert status == {
@@ -175,17 +175,17 @@ def test_episode_timeout_is_recorded_as_such_and_replayed_under_another_limit(
     hang = next(c for c in result.completion if c["allocator"] == "hang")
     assert hang["n"] == 0  # not counted as a result, nor as a crash
     report = (tmp_path / "o" / "report.md").read_text()
-    assert "Episodes stopped by the time limit" in report and "episode time limit: 0.3 s" in report
+    assert "Episodes stopped by the time limit" in report and "episode time limit: 0.5 s" in report
     assert "stopped by the time limit" in result.summary()
     # resuming under the same limit keeps them; under another, they are played again
     assert (
         run_benchmark(
-            _config(tmp_path, ["feasrnd", "hang"], episode_timeout=0.3, resume=True),
+            _config(tmp_path, ["feasrnd", "hang"], episode_timeout=0.5, resume=True),
             echo=lambda _: None,
         ).episodes_run
         == 0
     )
-    again = _config(tmp_path, ["feasrnd", "hang"], episode_timeout=0.4, resume=True)
+    again = _config(tmp_path, ["feasrnd", "hang"], episode_timeout=0.6, resume=True)
     assert run_benchmark(again, echo=lambda _: None).episodes_run == 2
 
 

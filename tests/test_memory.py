@@ -32,7 +32,8 @@ def test_5000_tasks_1000_robots_runs():
     problem = CollectiveTransport()
     state = problem.reset(scenario)
     policy = Allocator("feasrnd")
-    for _ in range(50):
-        robot = problem.next_robot(state)
+    for count, (robot, _) in enumerate(problem.decisions(state)):
         problem.step(state, robot, policy.decide(state, robot))
+        if count == 49:
+            break
     assert state.task_unreserved.sum() < scenario.demand.sum()

@@ -107,3 +107,20 @@ def test_an_unknown_problem_names_itself():
     scenario = generate_scenario(5, 2, seed=0, problem="no-such-problem")
     with pytest.raises(ValueError, match="problem 'no-such-problem' is not installed"):
         Allocator("feasrnd").run(scenario)
+
+
+def test_a_second_problem_runs_through_the_benchmark(with_one_shot, tmp_path):
+    from mrta.bench import BenchmarkConfig, run_benchmark
+
+    for k in range(3):
+        generate_scenario(10, 4, seed=k, problem="one-shot").save(tmp_path / "toy" / f"{k}.json")
+    config = BenchmarkConfig(
+        files=(tmp_path / "toy",),
+        allocators=["feasrnd"],
+        out=tmp_path / "out",
+        backend="serial",
+        progress=False,
+    )
+    result = run_benchmark(config, echo=lambda _: None)
+    assert [float(r["completion_rate"]) for r in result.rows] == [0.4, 0.4, 0.4]
+    assert "problem one-shot: tests 0" in result.rows[0]["plugins"]

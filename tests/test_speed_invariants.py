@@ -66,9 +66,9 @@ def play(scenario, name, seed=0):
     allocator = Allocator(name)
     state = problem.reset(scenario)
     allocator.reset(scenario, np.random.default_rng(seed))
-    while (robot := problem.next_robot(state)) is not None:
+    for robot, has_choice in problem.decisions(state):
         yield problem, state, robot, allocator
-        action = allocator.decide(state, robot) if problem.has_choice(state, robot) else DEPOT
+        action = allocator.decide(state, robot) if has_choice else DEPOT
         problem.step(state, robot, action)
 
 
@@ -224,12 +224,10 @@ def exact_check(weights):
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32, np.int64])
-def test_fast_weight_check_accepts_exactly_what_the_exact_check_accepts(dtype):
+def test_fast_weight_check_accepts_exactly_what_the_exact_check_accepts(dtype, first_decision):
     from mrta import PluginError
 
-    problem = CollectiveTransport()
-    state = problem.reset(generate_scenario(6, 3, seed=0))
-    problem.next_robot(state)
+    state = first_decision(generate_scenario(6, 3, seed=0))
     allocator = Allocator("bigmrta")
     rng = np.random.default_rng(2)
     specials = [

@@ -40,14 +40,12 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from tqdm import tqdm
-
 from mrta import plugins
-from mrta.bench import paper
+from mrta.bench import paper, suites
 from mrta.bench import plots as _plots
 from mrta.bench import report as _report
 from mrta.bench import stats as _stats
-from mrta.bench.grid import PAPER_COUNT, PAPER_SIZES, Size, scenario_set
+from mrta.bench.grid import PAPER_COUNT, Size, file_set, scenario_set
 from mrta.bench.results import read_rows, write_rows
 from mrta.bench.runner import (
     BACKENDS,
@@ -61,12 +59,25 @@ from mrta.bench.runner import (
     options_json,
 )
 from mrta.files import atomic_write, check_writable_dir, read_json, write_json
+from mrta.progress import Progress, progress
 
 SUMMARY_FORMAT = "mrta-benchmark/1"
 #: The format of ``run.json``, the settings of the rows in ``results.csv``.
 RUN_FORMAT = "mrta-benchmark-run/1"
 #: Settings that ``--resume`` requires to be those of the saved run.
-RESUME_SETTINGS = ("sizes", "count", "allocators", "options", "scenarios", "seed", "plugins")
+RESUME_SETTINGS = (
+    "sizes",
+    "count",
+    "allocators",
+    "options",
+    "scenarios",
+    "seed",
+    "plugins",
+    "suite",
+    "files",
+)
+#: What a run.json written before a setting existed means by its absence.
+SETTING_DEFAULTS: dict[str, Any] = {"suite": "paper", "files": []}
 #: The files a benchmark writes in its output folder (``overwrite`` removes them first).
 OUTPUT_FILES = (
     "results.csv",
@@ -93,7 +104,11 @@ class BenchmarkConfig:
     """What to benchmark and where.
 
     Attributes:
-        sizes: problem sizes (default: the paper's eight).
+        sizes: problem sizes (default: the suite's; the paper's eight for ``paper``).
+        suite: the scenario distribution (:mod:`mrta.bench.suites`): ``paper`` (default),
+            ``mixed-fleet``, ``dynamic``, ``faults``, ``all-variants``.
+        files: folders of scenario files to play instead of generated sets, one group per
+            folder (sizes, count, suite and seed do not apply).
         count: scenarios per size (paper: 100).
         allocators: names to run; None = every installed incentive and policy (built-ins
             first), skipping (with a warning) those that cannot be built. A named one that
@@ -116,8 +131,10 @@ class BenchmarkConfig:
         command: the command line, written into the report.
     """
 
-    sizes: Sequence[Size] = PAPER_SIZES
+    sizes: Sequence[Size] | None = None
     count: int = PAPER_COUNT
+    suite: str = "paper"
+    files: Sequence[Path] = ()
     allocators: Sequence[str] | None = None
     options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     scenarios: Path = Path("results/scenarios")
@@ -271,6 +288,8 @@ def run_settings(
         "seed": config.seed,
         "plugins": {m: played[m] for m in allocators},
         "episode_timeout_s": config.episode_timeout,
+        "suite": config.suite,
+        "files": [str(Path(f).resolve()) for f in config.files],
     }
 
 
@@ -288,7 +307,8 @@ def settings_differences(saved: Mapping[str, Any], now: Mapping[str, Any]) -> li
     """One line per setting of :data:`RESUME_SETTINGS` that differs: ``"seed: 0 there, 9 now"``."""
     out = []
     for key in RESUME_SETTINGS:
-        if saved.get(key) != now.get(key):
+        default = SETTING_DEFAULTS.get(key)
+        if saved.get(key, default) != now.get(key, default):
             there = json.dumps(saved.get(key), sort_keys=True)
             here = json.dumps(now.get(key), sort_keys=True)
             out.append(f"{key}: {there} there, {here} now")
@@ -384,7 +404,15 @@ def run_benchmark(
     started = time.perf_counter()
     if config.backend not in BACKENDS:
         raise ValueError(f"backend: {config.backend!r} is not one of {', '.join(BACKENDS)}")
-    sizes = list(dict.fromkeys(config.sizes))
+    chosen = suites.suite(config.suite)
+    groups = [file_set(folder) for folder in config.files]
+    if groups:
+        names = [g.label for g, _ in groups]
+        if len(set(names)) != len(names):
+            groups = [file_set(f, str(f)) for f in config.files]  # same names: full paths
+        sizes: list[Size] = [g for g, _ in groups]
+    else:
+        sizes = list(dict.fromkeys(config.sizes or chosen.sizes))
     if not sizes:
         raise ValueError("sizes: at least one size is needed")
     if config.resume and config.overwrite:
@@ -429,17 +457,25 @@ def run_benchmark(
     # Scenario sets, and the jobs in their final (CSV) order: size, scenario, allocator.
     jobs: list[Job] = []
     order: dict[tuple[int, int, int], Job] = {}
+    folder = Path(config.scenarios) / chosen.folder
     for i, size in enumerate(sizes):
-        for ref, scenario in scenario_set(config.scenarios, size, config.count, config.seed):
+        members = (
+            groups[i][1]
+            if groups
+            else scenario_set(folder, size, config.count, config.seed, **chosen.generator)
+        )
+        for ref, scenario in members:
             data = scenario.to_dict()
             for j, m in enumerate(allocators):
                 job = Job(size.label, ref.name, data, m, options[m], ref.episode_seed)
                 jobs.append(job)
                 order[(ref.index, i, j)] = job
-    say(
-        f"{len(sizes)} size(s) x {config.count} scenario(s) from {config.scenarios}, "
-        f"{len(allocators)} allocator(s): {', '.join(allocators)}"
+    where = (
+        f"{len(groups)} folder(s) of scenario files"
+        if groups
+        else f"suite {chosen.name}: {len(sizes)} size(s) x {config.count} scenario(s) from {folder}"
     )
+    say(f"{where}, {len(allocators)} allocator(s): {', '.join(allocators)}")
     position = {job.key: n for n, job in enumerate(jobs)}
 
     rows: dict[tuple[str, str, str], dict[str, Any]] = {}
@@ -487,13 +523,12 @@ def run_benchmark(
 
     save()  # the CSV now matches run.json, whatever happens next
     workers = config.workers or default_workers()
-    bar = tqdm(
+    bar: Progress[Any] = progress(
         total=len(jobs),
         initial=reused,
         unit="episode",
         desc="benchmark",
         disable=not config.progress,
-        dynamic_ncols=True,
         file=sys.stderr,
     )
     last_save = time.monotonic()

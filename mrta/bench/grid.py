@@ -111,6 +111,45 @@ class ScenarioRef:
         return episode_seed(self.size, self.seed)
 
 
+@dataclass(frozen=True, order=True)
+class FileGroup(Size):
+    """A folder of scenario files played as one group (``mrta benchmark --files``): its label
+    is the folder's name; ``n_tasks`` and ``n_robots`` are those of its largest scenario."""
+
+    name: str = ""
+
+    @property
+    def label(self) -> str:
+        return self.name
+
+
+def file_set(
+    folder: str | os.PathLike[str], label: str | None = None
+) -> tuple[FileGroup, list[tuple[ScenarioRef, Scenario]]]:
+    """The scenario files (``*.json``, sorted by name) of ``folder`` as one group.
+
+    Scenario k gets seed k for its episodes (:func:`episode_seed` of its own size), so every
+    allocator plays it with the same seed. ValueError for a folder with no scenario file.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ValueError(f"--files: {folder} is not a folder of scenario files")
+    paths = sorted(folder.glob("*.json"))
+    if not paths:
+        raise ValueError(f"--files: {folder} holds no *.json scenario file")
+    scenarios = [Scenario.load(p) for p in paths]
+    group = FileGroup(
+        max(s.n_tasks for s in scenarios),
+        max(s.n_robots for s in scenarios),
+        name=label or folder.name,
+    )
+    out = []
+    for k, (path, scenario) in enumerate(zip(paths, scenarios, strict=True)):
+        size = Size(scenario.n_tasks, scenario.n_robots)
+        out.append((ScenarioRef(size, k, k, path.stem, path), scenario))
+    return group, out
+
+
 def scenario_set(
     folder: str | os.PathLike[str], size: Size, count: int, base_seed: int = 0, **generator: object
 ) -> list[tuple[ScenarioRef, Scenario]]:

@@ -57,6 +57,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--count", type=positive_int, default=None, help="scenarios per size (default 100)"
     )
     p.add_argument(
+        "--suite",
+        choices=("paper", "mixed-fleet", "dynamic", "faults", "all-variants"),
+        default="paper",
+        help="the scenario distribution (docs/benchmarks.md): the paper's grid (default) or a "
+        "variant suite at 50x6 100x12 250x30 500x60 (mixed fleets, tasks that appear, robots "
+        "that fail, all three)",
+    )
+    p.add_argument(
+        "--files",
+        type=Path,
+        nargs="+",
+        default=None,
+        metavar="DIR",
+        help="play the scenario files (*.json) of each folder instead, one group per folder "
+        "(e.g. instances imported with `mrta import vrplib`); --sizes, --count, --suite and "
+        "--seed do not apply",
+    )
+    p.add_argument(
         "--allocators",
         nargs="+",
         default=None,
@@ -133,7 +151,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from mrta.bench import (
-        PAPER_SIZES,
         QUICK_COUNT,
         QUICK_SIZES,
         BenchmarkConfig,
@@ -146,12 +163,23 @@ def run(args: argparse.Namespace) -> int:
     if args.address and backend != "ray":
         raise ValueError(f"--address applies only to --backend ray, not {backend}")
     options: dict[str, dict[str, Any]] = typed_plugin_options(group_plugin_options(args.options))
-    sizes = args.sizes or (QUICK_SIZES if args.quick else PAPER_SIZES)
+    from mrta.bench.suites import suite
+
+    chosen = suite(args.suite)
+    if args.files and (args.sizes or args.count or args.suite != "paper" or args.quick):
+        raise ValueError(
+            "--files: plays the given folders; --sizes, --count, --suite and "
+            "--quick do not apply to it"
+        )
+    quick_sizes = QUICK_SIZES if chosen.name == "paper" else chosen.sizes[:2]
+    sizes = args.sizes or (quick_sizes if args.quick else chosen.sizes)
     count = args.count or (QUICK_COUNT if args.quick else PAPER_COUNT)
     out = args.out or Path("results/quick" if args.quick else "results/benchmark")
     config = BenchmarkConfig(
         sizes=tuple(sizes),
         count=count,
+        suite=chosen.name,
+        files=tuple(args.files or ()),
         allocators=args.allocators,
         options=options,
         scenarios=args.scenarios,
