@@ -5,9 +5,16 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 from mrta.allocator import Allocator
-from mrta.commands._options import add_generator_options, generator_kwargs
+from mrta.commands._options import (
+    add_generator_options,
+    generator_kwargs,
+    group_plugin_options,
+    plugin_option,
+    typed_plugin_options,
+)
 from mrta.files import check_writable
 from mrta.scenario import Scenario, generate_scenario
 
@@ -22,11 +29,46 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--allocator", default="bigmrta", help="allocator name (see mrta plugins)")
     p.add_argument("--matcher", default="hungarian", help="matcher of an incentive allocator")
     p.add_argument("--checkpoint", default=None, help="checkpoint of a learned allocator")
+    p.add_argument(
+        "--option",
+        action="append",
+        type=plugin_option,
+        default=[],
+        dest="options",
+        metavar="ALLOCATOR.KEY=VALUE",
+        help="an option of the allocator, checked against the options its plugin declares "
+        "(types and allowed values; booleans true/false), as in mrta benchmark, e.g. "
+        "routes.solution=C201R0.25.sol or bigmrta.alpha=deadline; repeatable",
+    )
     p.add_argument("--scenario", type=Path, default=None, help="scenario file (else generated)")
     p.add_argument("--trace", type=Path, default=None, help="write the trace here (JSON)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_generator_options(p)
     p.set_defaults(func=run)
+
+
+def allocator_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The allocator's options from ``--option`` (typed by its plugin) and ``--checkpoint``.
+
+    ValueError when an option names another plugin than ``--allocator``, or when the
+    checkpoint is given both ways.
+    """
+    raw = group_plugin_options(args.options)
+    others = sorted(set(raw) - {args.allocator})
+    if others:
+        raise ValueError(
+            f"--option {others[0]}.{next(iter(raw[others[0]]))}=...: {others[0]!r} is not the "
+            f"allocator run (--allocator {args.allocator})"
+        )
+    options: dict[str, Any] = typed_plugin_options(raw).get(args.allocator, {})
+    if args.checkpoint:
+        if "checkpoint" in options:
+            raise ValueError(
+                f"the checkpoint is given twice (--checkpoint and --option "
+                f"{args.allocator}.checkpoint)"
+            )
+        options["checkpoint"] = args.checkpoint
+    return options
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         scenario = Scenario.load(args.scenario)
     else:
         scenario = generate_scenario(args.tasks, args.robots, args.seed, **generator_kwargs(args))
-    options = {"checkpoint": args.checkpoint} if args.checkpoint else {}
+    options = allocator_options(args)
     from mrta import plugins
 
     if args.allocator in plugins.registry().entries["incentive"]:

@@ -20,6 +20,7 @@ element-wise operations either way, so the result is bit-identical to a full rec
 from __future__ import annotations
 
 import weakref
+from typing import Literal
 
 import numpy as np
 
@@ -35,7 +36,10 @@ class ExpertIncentive(IncentiveModel[TransportState]):
     """The BiG-MRTA expert incentive.
 
     Args:
-        alpha: time constant of the exponential decay, s (paper: 550).
+        alpha: time constant of the exponential decay, s (paper: 550, the paper's latest
+            deadline), or ``"deadline"``: the scenario's own time scale, the latest deadline of
+            the tasks released by the decision (docs/optimality.md, "The time scale"); it never
+            reads an unreleased task's deadline.
 
     ``weights`` returns the incentive's own (N_R, N_T) buffer as a read-only array: it is
     overwritten by the next call, so copy it to keep it.
@@ -45,11 +49,19 @@ class ExpertIncentive(IncentiveModel[TransportState]):
     problems = ("collective-transport",)
     label = "BiG-MRTA"  # how reports name it
 
-    def __init__(self, alpha: float = 550.0) -> None:
+    def __init__(self, alpha: float | Literal["deadline"] = 550.0) -> None:
+        #: True when alpha follows the scenario (``alpha="deadline"``).
+        self.by_deadline = alpha == "deadline"
+        if self.by_deadline:
+            alpha = 550.0  # replaced at each decision by the latest released deadline
+        elif isinstance(alpha, str):
+            raise ValueError(f"alpha: {alpha!r} must be a number of seconds > 0 or 'deadline'")
         alpha = float(alpha)
         if not np.isfinite(alpha) or alpha <= 0:
             raise ValueError(f"alpha: {alpha!r} s must be a finite number > 0")
         self.alpha = alpha
+        self._scale = alpha  # alpha="deadline": the latest deadline of _scale_of, s
+        self._scale_of: weakref.ref[object] | None = None  # the scenario of the cached scale
         self._buf: np.ndarray | None = None
         self._margin: np.ndarray | None = None
         self._view: np.ndarray | None = None  # the read-only view of _buf handed out
@@ -59,10 +71,29 @@ class ExpertIncentive(IncentiveModel[TransportState]):
         self._alpha = alpha
 
     def __repr__(self) -> str:
-        return f"ExpertIncentive(alpha={self.alpha})"
+        alpha = "deadline" if self.by_deadline else self.alpha
+        return f"ExpertIncentive(alpha={alpha!r})"
+
+    def _deadline_scale(self, state: TransportState) -> float:
+        """The latest deadline among the tasks released by now, s (``alpha="deadline"``)."""
+        scenario = state.scenario
+        if getattr(scenario, "release", None) is None:  # every task known: once per scenario
+            if self._scale_of is None or self._scale_of() is not scenario:
+                self._scale = float(np.max(state.deadline))
+                try:
+                    self._scale_of = weakref.ref(scenario)
+                except TypeError:
+                    self._scale_of = None
+            return self._scale
+        released = state.task_released
+        if not released.any():
+            return self.alpha  # nothing released: no edge, any scale gives the same weights
+        return float(np.max(state.deadline, where=released, initial=0.0))
 
     def weights(self, state: TransportState) -> np.ndarray:
         """(N_R, N_T) expert weights; 0 on infeasible edges (preallocated, incremental)."""
+        if self.by_deadline:
+            self.alpha = self._deadline_scale(state)
         shape = state.feasible.shape
         if self._buf is None or self._buf.shape != shape:
             self._buf, self._margin = np.empty(shape), np.empty(shape)
