@@ -4,7 +4,8 @@ The public API is flat and small::
 
     from mrta import Allocator, Scenario, generate_scenario, run_episode
 
-Importing mrta also registers the Gymnasium environment ``mrta/CollectiveTransport-v0``.
+Importing mrta also registers the Gymnasium environments ``mrta/CollectiveTransport-v0`` and
+``mrta/CollectiveTransport-v1`` (the scale-free, variant-aware observation; docs/env.md).
 """
 
 import importlib.metadata
@@ -44,6 +45,12 @@ def _register_env() -> None:
     if "mrta/CollectiveTransport-v0" not in gymnasium.registry:
         gymnasium.register(
             id="mrta/CollectiveTransport-v0", entry_point="mrta.env:CollectiveTransportEnv"
+        )
+    if "mrta/CollectiveTransport-v1" not in gymnasium.registry:
+        gymnasium.register(
+            id="mrta/CollectiveTransport-v1",
+            entry_point="mrta.env:CollectiveTransportEnv",
+            kwargs={"observation": "v1"},
         )
 
 

@@ -33,6 +33,7 @@ the future, and the bound and the table would need the event state).
 
 from __future__ import annotations
 
+import heapq
 import math
 import time as _time
 from collections.abc import Sequence
@@ -202,7 +203,12 @@ def state_key(state: State) -> bytes:
 
 
 class _Bound:
-    """The upper bound's per-scenario constants (see :func:`upper_bound`)."""
+    """The upper bound of :func:`upper_bound`, with its per-scenario constants.
+
+    ``bound(state, floor)`` may stop early, once it has shown the bound is at most ``floor``
+    (the value to beat): the number it returns is then still a valid upper bound, only not
+    the tightest.
+    """
 
     def __init__(self, scenario: Scenario) -> None:
         dist = scenario.distances()
@@ -210,19 +216,25 @@ class _Bound:
         self.n_tasks = scenario.n_tasks
         self.deadline = scenario.deadline
         self.capacity = scenario.robot_capacity.astype(np.float64)
-        self.full_range = scenario.robot_range
         self.dist = dist
         self.home = dist[1:, DEPOT]  # d(i, depot), km
+        self.trip = dist[:, 1:] + self.home[None, :]  # d(p, i) + d(i, depot), km
         self.travel = dist[None, :, :] / speed[:, None, None]  # (N_R, N+1, N+1), s
         self.out = self.travel[:, DEPOT, 1:]  # (N_R, N_T) depot -> task, s
+        full_range = scenario.robot_range
         self.eps_t = _RELATIVE_TOLERANCE * (1.0 + float(self.deadline.max()))
-        self.eps_r = _RELATIVE_TOLERANCE * (1.0 + float(self.full_range.max()) + dist.max())
+        self.eps_r = _RELATIVE_TOLERANCE * (1.0 + float(full_range.max()) + float(dist.max()))
+        self.tau = self.deadline + self.eps_t
         # A robot can serve task i on a trip from the depot only if the round trip fits its
         # full range (any trip depot -> ... -> i -> ... -> depot is at least that long).
-        self.round_ok = 2.0 * self.home[None, :] <= self.full_range[:, None] + self.eps_r
+        self.round_ok = 2.0 * self.home[None, :] <= full_range[:, None] + self.eps_r
         self.cycle = np.where(self.round_ok, 2.0 * self.out, np.inf)  # i -> depot -> i, s
+        # The cheapest time per unit brought to task i from the depot by any robot (test 4).
+        rate = np.where(self.round_ok, 2.0 * self.out / self.capacity[:, None], np.inf)
+        best_rate = rate.min(axis=0)
+        self.rate = np.where(np.isfinite(best_rate), best_rate, 0.0)  # s per unit
 
-    def __call__(self, state: State) -> int:
+    def __call__(self, state: State, floor: int = -1) -> int:
         unreserved = state.task_unreserved
         open_ = unreserved > 0
         reserved = int(self.n_tasks - np.count_nonzero(open_))
@@ -231,53 +243,78 @@ class _Bound:
             return reserved
         node = state.robot_node[active]
         t = state.robot_next_time[active][:, None]
-        rng = state.robot_range[active][:, None]
         payload = state.robot_payload[active].astype(np.float64)[:, None]
         cap = self.capacity[active][:, None]
-        tau = self.deadline + self.eps_t
+        tau = self.tau
         travel = self.travel[active, node]  # (A, N+1) from each robot's destination, s
         cycle = self.cycle[active]
+        out = self.out[active]
+        round_ok = self.round_ok[active]
         with np.errstate(divide="ignore", invalid="ignore"):
-            # 1. First visit to i with no depot visit before it: no earlier than the direct trip
-            #    (triangle inequality), with the payload the robot has, and the range must cover
-            #    the way there and home; every later visit needs a reload in between.
+            # 1. Per task: the units each robot alone can still bring by the deadline.
+            #    A first visit with no depot visit before it: no earlier than the direct trip,
+            #    with the payload the robot has, the way there and home within its range; each
+            #    later visit needs a reload in between.
             direct = t + travel[:, 1:]
             direct_ok = (
                 (payload > 0)
                 & (direct <= tau)
-                & (self.dist[node, 1:] + self.home <= rng + self.eps_r)
+                & (self.trip[node] <= state.robot_range[active][:, None] + self.eps_r)
             )
             more = np.where(direct_ok, np.floor((tau - direct) / cycle), 0.0)
             units_direct = np.where(direct_ok, payload + cap * np.minimum(more, 1e6), 0.0)
-            # 2. First visit after a depot visit: no earlier than via the depot, full payload.
-            via = t + travel[:, :1] + self.out[active]
-            via_ok = self.round_ok[active] & (via <= tau)
+            #    A first visit after a depot visit: no earlier than via the depot, full load.
+            via = t + travel[:, :1] + out
+            via_ok = round_ok & (via <= tau)
             visits = np.where(via_ok, np.floor((tau - via) / cycle) + 1.0, 0.0)
             units_via = cap * np.minimum(visits, 1e6)
-        # Most units robot r alone can still bring to task i; a task that all robots together
-        # cannot bring its unreserved demand to cannot complete.
         reach = np.maximum(units_direct, units_via).sum(axis=0)
         candidate = open_ & (reach >= unreserved)
-        if not candidate.any():
-            return reserved
-        # 3. Units all robots can still reserve: the payload they carry, plus a full load per
-        #    trip from the depot that can still reach a candidate task by the last deadline.
-        last = float(self.deadline[candidate].max()) + self.eps_t
-        nearest = np.where(self.round_ok[active][:, candidate], self.out[active][:, candidate],
-                           np.inf).min(axis=1)  # (A,)
-        at_depot = node == DEPOT
-        first = np.where(at_depot, t[:, 0] + 2.0 * nearest, t[:, 0] + travel[:, 0])
+        bound = reserved + int(np.count_nonzero(candidate))
+        if bound <= max(floor, reserved):
+            return bound
+        cands = np.flatnonzero(candidate)
+        cands = cands[np.argsort(self.deadline[cands], kind="stable")]  # deadline order
+        need = unreserved[cands].astype(np.float64)
+        taus = tau[cands]  # (K,) sorted
+        at_depot = (node == DEPOT)[:, None]
+        start = np.where(at_depot, t, t + travel[:, :1])  # first trip from the depot, (A, 1)
+        out_k = out[:, cands]  # (A, K)
+        from_depot = round_ok[:, cands] & (start + out_k <= taus[None, :])
+        # 2. Units: what the robots carry now plus a full load per trip from the depot that can
+        #    still reach a candidate task by the last deadline.
+        last = float(taus[-1])
+        nearest = np.where(from_depot, out_k, np.inf).min(axis=1)  # (A,)
+        first = np.where(at_depot[:, 0], t[:, 0] + 2.0 * nearest, start[:, 0])
         with np.errstate(divide="ignore", invalid="ignore"):
-            trips = np.where(
-                first + nearest <= last,
-                np.floor((last - first - nearest) / (2.0 * nearest)) + 1.0,
-                0.0,
-            )
-        trips = np.where(np.isfinite(nearest), np.minimum(trips, 1e6), 0.0)
-        total = float((payload[:, 0] + cap[:, 0] * trips).sum())
-        need = np.sort(unreserved[candidate])
-        fits = int(np.searchsorted(np.cumsum(need), total, side="right"))
-        return reserved + fits
+            trips = np.floor((last - first - nearest) / (2.0 * nearest)) + 1.0
+        trips = np.where(np.isfinite(nearest) & (first + nearest <= last), trips, 0.0)
+        total = float((payload[:, 0] + cap[:, 0] * np.minimum(trips, 1e6)).sum())
+        fits = int(np.searchsorted(np.cumsum(np.sort(need)), total * (1.0 + 1e-12), "right"))
+        bound = reserved + fits
+        if bound <= max(floor, reserved):
+            return bound
+        # 3. Time, as a single machine: Moore-Hodgson's maximum on-time jobs (see upper_bound).
+        rate = self.rate[cands]  # (K,) s per unit
+        far = np.maximum.accumulate(np.where(from_depot, out_k, -np.inf), axis=1)  # (A, K)
+        spare = np.where(np.isfinite(far), taus[None, :] - start + far, 0.0)
+        carried = direct_ok[:, cands] & ~at_depot
+        free = np.where(carried, payload * rate[None, :], 0.0)
+        delay = travel[:, 1:][:, cands] + out_k - travel[:, :1]  # (A, K) s
+        gain = np.maximum.accumulate(np.where(carried, free - delay, 0.0), axis=1)
+        free = np.maximum.accumulate(free, axis=1)
+        budget = np.maximum(spare + np.maximum(gain, 0.0), free).sum(axis=0)  # (K,)
+        budget = budget[np.searchsorted(taus, taus, side="right") - 1]  # ties: the whole group
+        budget = budget * (1.0 + _RELATIVE_TOLERANCE) + self.eps_t
+        weights = (rate * need).tolist()
+        chosen: list[float] = []
+        load = 0.0
+        for k, w in enumerate(weights):
+            heapq.heappush(chosen, -w)
+            load += w
+            if load > budget[k]:
+                load += heapq.heappop(chosen)
+        return reserved + min(fits, len(chosen))
 
 
 def upper_bound(state: State) -> int:
@@ -361,7 +398,7 @@ class _Search:
                 self.stopped = "time limit"
         reserved = int(np.count_nonzero(state.task_unreserved == 0))
         key = state_key(state)
-        bound = min(cap, self.bound(state))
+        bound = min(cap, self.bound(state, self.best))
         known = self.memo.get(key)
         if known is not None and known < bound:
             bound = known

@@ -33,7 +33,6 @@ import os
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +41,8 @@ import numpy as np
 from mrta.files import read_json
 from mrta.scenario import MAX_MAGNITUDE, Scenario
 
+#: The folder of the shipped instances (package data).
+DATA = Path(__file__).resolve().parent / "data" / "vrplib"
 #: The instances shipped with mrta (package data ``mrta/data/vrplib``), each with its
 #: best-known solution beside it (``NAME.sol``).
 SHIPPED = ("C1_10_1", "C201R0.25", "R201R0.5", "RC201R0.75")
@@ -57,8 +58,10 @@ _EUCLIDEAN = ("EUC_2D",)
 def shipped_instance(name: str) -> Path:
     """The path of a shipped instance (``"C201R0.25"``; see ``SHIPPED``); ValueError otherwise."""
     if name not in SHIPPED:
-        raise ValueError(f"instance {name!r} is not shipped with mrta; shipped: {', '.join(SHIPPED)}")
-    return Path(str(resources.files("mrta") / "data" / "vrplib" / f"{name}.vrp"))
+        raise ValueError(
+            f"instance {name!r} is not shipped with mrta; shipped: {', '.join(SHIPPED)}"
+        )
+    return DATA / f"{name}.vrp"
 
 
 def shipped_solution(name: str) -> Path:
@@ -132,9 +135,7 @@ def read_vrplib(path: str | os.PathLike[str]) -> dict[str, Any]:
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path}: cannot be read: {exc}") from None
     except Exception as exc:  # the parser's own errors: RuntimeError, ValueError, IndexError ...
-        raise ValueError(
-            f"{path}: not a VRPLIB instance ({type(exc).__name__}: {exc})"
-        ) from None
+        raise ValueError(f"{path}: not a VRPLIB instance ({type(exc).__name__}: {exc})") from None
     if not data:
         raise ValueError(f"{path}: not a VRPLIB instance (no fields)")
     return dict(data)
@@ -160,9 +161,7 @@ def convert_vrplib(
         raise ValueError("NODE_COORD_SECTION: needs the depot and at least one client")
     dimension = data.get("dimension")
     if dimension is not None and _integer("DIMENSION", dimension) != n_nodes:
-        raise ValueError(
-            f"NODE_COORD_SECTION: has {n_nodes} nodes but DIMENSION is {dimension!r}"
-        )
+        raise ValueError(f"NODE_COORD_SECTION: has {n_nodes} nodes but DIMENSION is {dimension!r}")
     depots = np.asarray(data.get("depot", [0])).ravel()
     if depots.size != 1 or int(depots[0]) != 0:
         shown = (depots + 1).tolist()

@@ -203,12 +203,14 @@ class IncentiveModel(ABC, Generic[S]):
     Weights off the feasibility mask (``state.feasible`` False) are ignored: the Allocator
     removes those edges whatever the incentive says. ``problems``: the names of the
     Problems it can weigh (None: any, it reads only the DecisionState contract). ``label``:
-    how reports and plots name it (default: its name).
+    how reports and plots name it (default: its name). ``benchmark``: False keeps it out of
+    ``mrta benchmark``'s default set (it can still be asked for by name).
     """
 
     name: str = ""
     label: str = ""
     problems: tuple[str, ...] | None = None
+    benchmark: bool = True
 
     def reset(self, scenario: Any, rng: np.random.Generator) -> None:
         """Called at the start of every episode (with the episode's seeded generator)."""
@@ -245,12 +247,14 @@ class Policy(ABC, Generic[S]):
     """State, deciding robot -> action (0 = depot, i = task i).
 
     ``problems``: the names of the Problems it can play (None: any). ``label``: how reports
-    and plots name it (default: its name).
+    and plots name it (default: its name). ``benchmark``: False keeps it out of ``mrta
+    benchmark``'s default set (a planner or a replayer; it can still be asked for by name).
     """
 
     name: str = ""
     label: str = ""
     problems: tuple[str, ...] | None = None
+    benchmark: bool = True
 
     def reset(self, scenario: Any, rng: np.random.Generator) -> None:
         """Called at the start of every episode (with the episode's seeded generator)."""

@@ -25,7 +25,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("faces", ("mrta.cli", "mrta.commands", "mrta.bench", "mrta.analysis", "mrta.episode_plot")),
     ("learning", ("mrta.rl",)),
     ("env", ("mrta.env",)),
-    ("play", ("mrta.allocator", "mrta.simulate")),
+    ("play", ("mrta.allocator", "mrta.simulate", "mrta.exact")),
     ("checkers", ("mrta.testing",)),
     ("registry", ("mrta.plugins",)),
     ("rules", ("mrta.problems",)),
@@ -39,6 +39,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
             "mrta.progress",
             "mrta.features",
             "mrta.bigraph",
+            "mrta.instances",
         ),
     ),
 ]

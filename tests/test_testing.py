@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import json
 import pydoc
+import warnings
 from collections.abc import Callable
 
 import numpy as np
@@ -31,8 +32,10 @@ from mrta.testing import CheckError, check_incentive, check_matcher, check_polic
 BUILTINS = {
     "incentive": {"bigmrta", "bigcam", "bigcam-nearest"},
     "matcher": {"hungarian", "scipy", "dynamic", "networkx"},
-    "policy": {"feasrnd", "capam"},
+    "policy": {"feasrnd", "capam", "routes"},
 }
+#: Options a built-in needs to be built at all (a plan to replay): the checkers get them.
+NEEDS = {"routes": {"routes": [[1, 2, 0, 3], [4]], "on_infeasible": "skip"}}
 CHECKERS: dict[str, Callable[..., None]] = {
     "incentive": check_incentive,
     "matcher": check_matcher,
@@ -51,12 +54,14 @@ def test_every_builtin_is_checked():
 @pytest.mark.parametrize("entry", ENTRIES, ids=lambda e: f"{e.kind}-{e.name}")
 def test_builtin_plugins_pass_the_checkers(entry):
     try:
-        part = plugins.create(entry.kind, entry.name)
+        part = plugins.create(entry.kind, entry.name, **NEEDS.get(entry.name, {}))
     except ValueError as exc:
         if "torch" in str(exc):
             pytest.skip(f"{entry.name} needs torch")
         raise
-    CHECKERS[entry.kind](part)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a plan that does not fit: skipped
+        CHECKERS[entry.kind](part)
 
 
 def test_checkers_take_a_registered_name_and_its_options():

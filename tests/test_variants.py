@@ -251,7 +251,7 @@ def test_an_arrival_at_exactly_the_failure_time_lands():
 
 
 # ---- every allocator, every variant --------------------------------------------------------
-ALLOCATORS = ["bigmrta", "feasrnd", "capam", "bigcam", "bigcam-nearest"]
+ALLOCATORS = ["bigmrta", "feasrnd", "capam", "bigcam", "bigcam-nearest", "rollout"]
 
 
 def _allocator(name):

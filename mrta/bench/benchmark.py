@@ -188,10 +188,13 @@ class BenchmarkResult:
 
 
 def installed_allocators() -> list[str]:
-    """Every installed incentive and policy name: the built-ins first, each group by name."""
+    """Every installed incentive and policy name that takes part in the default benchmark (a
+    class attribute ``benchmark = False`` opts out: the route replayer, which needs a plan, and
+    the rollout planner, which is a yardstick and slow), the built-ins first, each by name."""
     reg = plugins.registry()
     entries = {**reg.entries["policy"], **reg.entries["incentive"]}
-    return sorted(entries, key=lambda name: (not entries[name].builtin, name))
+    names = [n for n, e in entries.items() if getattr(e.factory, "benchmark", True) is not False]
+    return sorted(names, key=lambda name: (not entries[name].builtin, name))
 
 
 def resolve_allocators(

@@ -28,6 +28,7 @@ plugin stuck inside one long native call: the process backend kills such a worke
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import multiprocessing
@@ -36,6 +37,7 @@ import signal
 import sys
 import threading
 import time
+import warnings
 from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import suppress
@@ -149,12 +151,16 @@ def build_allocator(name: str, options: str = "{}") -> Allocator:
     """The allocator ``name`` with its options (JSON text), cached per process.
 
     A new one plays a small warm-up episode (10 tasks, 2 robots) first, so that first-call
-    costs (lazy imports, caches) do not land in the timings of the first scenario.
+    costs (lazy imports, caches) do not land in the timings of the first scenario. A warm-up
+    the allocator refuses (a plan for other scenarios: ``routes``) is skipped: a real error
+    shows up in the first real episode.
     """
     key = (name, options)
     if key not in _ALLOCATORS:
         allocator = Allocator(name, **json.loads(options))
-        allocator.run(generate_scenario(10, 2, seed=0), seed=0)
+        with warnings.catch_warnings(), contextlib.suppress(ValueError):
+            warnings.simplefilter("ignore")
+            allocator.run(generate_scenario(10, 2, seed=0), seed=0)
         _ALLOCATORS[key] = allocator
     return _ALLOCATORS[key]
 

@@ -7,6 +7,9 @@ one score per (query, key) pair. CapAM has one query (the deciding robot's conte
 depot + tasks; BiG-CAM has one query per robot and the tasks as keys, so a decoder outputs an
 (N_R, N_T) matrix.
 
+Under CPU autocast (``mrta train --precision bf16``) the encoders run in bfloat16 and the
+decoder's scores in float32.
+
 Masks are additive (-1e9 on masked keys), never -inf: a query whose keys are all masked gets a
 uniform (finite) glimpse instead of NaN; callers mask the scores they use.
 """
@@ -110,5 +113,10 @@ class AttentionDecoder(nn.Module):
 
         ``mask`` (B, N) or (B, Q, N) bool restricts the glimpse to the keys a query may use.
         """
+        if torch.is_autocast_enabled(query.device.type):
+            # Under autocast (bf16 training) the scores, which become log-probabilities, are
+            # computed in float32 from the (bf16) encodings; without it, exactly as written.
+            with torch.autocast(query.device.type, enabled=False):
+                return self.forward(query.float(), DecoderKeys(*(k.float() for k in keys)), mask)
         g = self.glimpse.attend(query, keys.glimpse_k, keys.glimpse_v, mask)
         return torch.matmul(self.w_q(g), keys.logit_k.transpose(-1, -2)) * self.scale

@@ -78,11 +78,13 @@ class GCAPSLayer(nn.Module):
         for _ in range(self.powers - 1):
             moments.append(moments[-1] * h)
         z = self.linear(torch.cat(moments, -1) if self.powers > 1 else h)
-        z = z.unflatten(-1, (self.hops + 1, self.out_dim))
-        out = z[..., self.hops, :]
+        # unbind, not z[..., k, :]: the same values, but its gradient is one stack instead of
+        # a zero-filled copy of z per hop (a fifth of a training step's time).
+        parts = z.unflatten(-1, (self.hops + 1, self.out_dim)).unbind(-2)
+        out = parts[self.hops]
         for k in range(self.hops - 1, -1, -1):
             # L out = out - D^-1 A out
-            out = z[..., k, :] + out - inv_degree * torch.matmul(adjacency, out)
+            out = parts[k] + out - inv_degree * torch.matmul(adjacency, out)
         return torch.tanh(out) * mask.unsqueeze(-1).to(out.dtype)
 
 

@@ -9,7 +9,9 @@ A checkpoint is one ``torch.save`` file holding only tensors and strings, read b
      "digest": "<sha256>"}      # over meta and every tensor: a changed byte is detected
 
 ``meta`` holds ``model`` (the name of a registered learned model, :mod:`mrta.rl.learned`),
-``arch`` (the network's hyperparameters), ``training`` (steps, seed, options, versions,
+``arch`` (the network's hyperparameters), ``observation`` (the observation version the network
+reads, ``"v0"`` or ``"v1"``: docs/env.md; files written before v1 existed have none and read
+``"v0"``), ``training`` (steps, seed, options, versions,
 warm-start report) and, in checkpoints written during training, ``resume`` (counters, optimizer
 scalars, RNG and env states). The network is built by the learned model registered under
 ``model``. Any problem (missing, truncated, corrupt, not a checkpoint, a file holding Python
@@ -46,6 +48,7 @@ import torch
 from torch import nn
 
 from mrta import plugins
+from mrta.features import OBSERVATIONS
 from mrta.files import atomic_write, read_bytes
 from mrta.rl.learned import learned_model
 
@@ -65,6 +68,7 @@ class Checkpoint:
         training: training metadata (JSON-ready).
         resume: the resume state (JSON-ready), None in a model-only file.
         tensors: further tensors of the resume state (optimizer, RNG), by name.
+        observation: the observation version the network reads ("v0", "v1"; docs/env.md).
     """
 
     model: str
@@ -73,6 +77,7 @@ class Checkpoint:
     training: dict[str, Any] = field(default_factory=dict)
     resume: dict[str, Any] | None = None
     tensors: dict[str, torch.Tensor] = field(default_factory=dict)
+    observation: str = "v0"
 
 
 def _digest(meta: str, tensors: dict[str, torch.Tensor]) -> str:
@@ -97,6 +102,10 @@ def save_checkpoint(path: str | os.PathLike[str], checkpoint: Checkpoint) -> Pat
         plugins.registry().get("learned", checkpoint.model)
     except ValueError as exc:
         raise ValueError(f"model: {exc}") from None
+    if checkpoint.observation not in OBSERVATIONS:
+        raise ValueError(
+            f"observation: {checkpoint.observation!r} must be one of {', '.join(OBSERVATIONS)}"
+        )
     tensors = {f"model.{k}": v.detach().cpu().clone() for k, v in checkpoint.weights.items()}
     for name, tensor in checkpoint.tensors.items():
         tensors[name] = tensor.detach().cpu().clone()
@@ -104,6 +113,7 @@ def save_checkpoint(path: str | os.PathLike[str], checkpoint: Checkpoint) -> Pat
         {
             "model": checkpoint.model,
             "arch": checkpoint.arch,
+            "observation": checkpoint.observation,
             "training": checkpoint.training,
             "resume": checkpoint.resume,
         },
@@ -179,17 +189,23 @@ def load_checkpoint(path: str | os.PathLike[str], model: str | None = None) -> C
         meta = json.loads(meta_text)
         name, arch = meta["model"], meta["arch"]
         training, resume = meta.get("training") or {}, meta.get("resume")
+        observation = meta.get("observation", "v0")
     except (ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"checkpoint {path}: malformed metadata ({exc})") from None
     if not isinstance(name, str) or not name or not isinstance(arch, dict):
         raise ValueError(f"checkpoint {path}: model {name!r} or its architecture is malformed")
     if not isinstance(training, dict) or not (resume is None or isinstance(resume, dict)):
         raise ValueError(f"checkpoint {path}: malformed metadata (training or resume)")
+    if observation not in OBSERVATIONS:
+        raise ValueError(
+            f"checkpoint {path}: observation {observation!r} is not one of "
+            f"{', '.join(OBSERVATIONS)} (written by a newer mrta?)"
+        )
     if model is not None and name != model:
         raise ValueError(f"checkpoint {path}: holds a {name!r} model, not {model!r} (incompatible)")
     weights = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
     rest = {k: v for k, v in tensors.items() if not k.startswith("model.")}
-    return Checkpoint(name, arch, weights, training, resume, rest)
+    return Checkpoint(name, arch, weights, training, resume, rest, observation)
 
 
 def network_skeleton(
@@ -278,6 +294,12 @@ def build_network(
         if not torch.isfinite(tensor).all():
             raise ValueError(f"{source}: weight {key} is not finite")
     net = network(**checkpoint.arch)
+    reads = getattr(net, "observation", checkpoint.observation)
+    if reads != checkpoint.observation:
+        raise ValueError(
+            f"{source}: the file says its network reads observation {checkpoint.observation!r} "
+            f"but its architecture reads {reads!r}: incompatible"
+        )
     net.load_state_dict(checkpoint.weights)
     return net.eval()
 
@@ -302,7 +324,10 @@ def model_checkpoint(
     arch = getattr(net, "arch", None)
     if not isinstance(arch, dict):
         raise ValueError(f"net: {type(net).__name__} has no arch dict (its hyperparameters)")
-    return Checkpoint(name, dict(arch), net.state_dict(), dict(training or {}))
+    observation = getattr(net, "observation", "v0")
+    return Checkpoint(
+        name, dict(arch), net.state_dict(), dict(training or {}), observation=observation
+    )
 
 
 # ---- shipped models -----------------------------------------------------------------------

@@ -4,7 +4,8 @@
 
 * the observation drops the two dense adjacency matrices (the networks rebuild the similarity
   graph of the live nodes themselves, and a 50 000-step rollout buffer would otherwise hold
-  500 MB of them) and adds ``depot`` (2,) km, which the core observation lacks;
+  500 MB of them) and adds ``depot`` (2,) km, which the core v0 observation lacks (the v1
+  observation, ``observation="v1"``, has neither: its locations are relative to the depot);
 * with ``action="bigraph"`` (BiG-CAM) the action is the bigraph's log-weight matrix
   ``log W`` (a flat Box of ``max_robots * max_tasks`` reals): the env removes the infeasible
   edges, runs the registered ``hungarian`` matcher on ``W = exp(log W)`` and applies the deciding
@@ -13,21 +14,37 @@
 * :meth:`TrainingEnv.resume_state` / :meth:`TrainingEnv.restore` save and rebuild the episode
   in progress exactly (its scenario, the decisions taken so far, replayed through the
   deterministic simulator, and the scenario generator's state), for ``mrta train --resume``.
+
+The training loop steps many episodes at once with :class:`mrta.rl.vecenv.BatchedEnv`, which
+gives exactly this env's observations; this class is the one-episode reference (and what the
+expert warm start plays).
 """
 
 from __future__ import annotations
 
-from typing import Any, cast
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from mrta import plugins
-from mrta.env import CollectiveTransportEnv
+from mrta.env import CollectiveTransportEnv, observation_space
 from mrta.interfaces import DEPOT, Matcher, TransportState
 from mrta.rl.learned import ACTION_KINDS
 from mrta.scenario import Scenario
+
+
+def training_space(max_tasks: int, max_robots: int, observation: str = "v0") -> spaces.Dict:
+    """The observation space of the training envs: the core env's without the adjacency
+    matrices, plus ``depot`` (v0 only)."""
+    base = observation_space(max_tasks, max_robots, observation)
+    keys = {k: v for k, v in base.spaces.items() if k not in DROPPED_KEYS}
+    if observation == "v0":
+        big = np.float32(1e6)
+        keys["depot"] = spaces.Box(-big, big, (2,), np.float32)
+    return spaces.Dict(keys)
+
 
 #: Observation keys of the core env that the networks do not read.
 DROPPED_KEYS = ("task_adjacency", "robot_adjacency")
@@ -44,6 +61,9 @@ class TrainingEnv(gym.Env):
         action: ``"task"`` (Discrete(1 + N_T), CapAM) or ``"bigraph"`` (log-weights, BiG-CAM).
         generator: keyword options of :func:`mrta.scenario.generate_scenario`.
         matcher: the registered matcher BiG-CAM's weights go through (default hungarian).
+        observation: ``"v0"`` (default) or ``"v1"`` (docs/env.md).
+        mix: draw each episode's scenario from this :class:`mrta.rl.mix.ScenarioMix`
+            instead (padded to its largest size).
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 - Gymnasium's own attribute
@@ -56,17 +76,20 @@ class TrainingEnv(gym.Env):
         action: str = "task",
         generator: dict[str, Any] | None = None,
         matcher: str = "hungarian",
+        observation: str = "v0",
+        mix: Any = None,
     ) -> None:
         if action not in ACTIONS:
             raise ValueError(f"action: {action!r} must be one of {', '.join(ACTIONS)}")
-        self.env = CollectiveTransportEnv(n_tasks, n_robots, generator=generator)
+        if mix is not None:
+            n_tasks, n_robots = mix.max_tasks, mix.max_robots
+        self.env = CollectiveTransportEnv(
+            n_tasks, n_robots, generator=generator, observation=observation, sampler=mix
+        )
+        self.observation_version = observation
         self.action_kind = action
         self.max_tasks, self.max_robots = self.env.max_tasks, self.env.max_robots
-        base = cast(spaces.Dict, self.env.observation_space)
-        obs_spaces = {k: v for k, v in base.spaces.items() if k not in DROPPED_KEYS}
-        big = np.float32(1e6)
-        obs_spaces["depot"] = spaces.Box(-big, big, (2,), np.float32)
-        self.observation_space = spaces.Dict(obs_spaces)
+        self.observation_space = training_space(self.max_tasks, self.max_robots, observation)
         self.matcher: Matcher | None = None
         if action == "bigraph":
             self.action_space = spaces.Box(
@@ -107,6 +130,8 @@ class TrainingEnv(gym.Env):
 
     # ---- observation -------------------------------------------------------------------
     def _convert(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        if self.observation_version != "v0":
+            return obs
         for key in DROPPED_KEYS:
             obs.pop(key, None)
         obs["depot"] = np.asarray(self.state.depot, dtype=np.float32).copy()
@@ -128,33 +153,50 @@ class TrainingEnv(gym.Env):
         """A JSON-ready description of the episode in progress and the generator's state."""
         if self.env.state is None:
             raise ValueError("resume_state: the env has not been reset")
-        return {
-            "scenario": self.state.scenario.to_dict(),
-            "actions": list(self._actions),
-            "generator": _jsonable(self.env.np_random.bit_generator.state),
-            "next_scenario": self.env._next_scenario,
-        }
+        return slot_resume_state(self.env, self._actions)
 
     def restore(self, saved: dict[str, Any]) -> dict[str, np.ndarray]:
         """Rebuild the episode of :meth:`resume_state` (replaying its decisions); returns
         the current observation."""
-        try:
-            scenario = Scenario.from_dict(saved["scenario"])
-            actions = [int(a) for a in saved["actions"]]
-            generator = saved["generator"]
-        except (KeyError, TypeError) as exc:
-            raise ValueError(f"env state: malformed ({exc})") from None
-        self.env.reset(options={"scenario": scenario})
-        for k, action in enumerate(actions):
-            _, _, terminated, _, info = self.env.step(action)
-            if info["invalid_action"] or (terminated and k < len(actions) - 1):
-                raise ValueError(f"env state: decision {k} ({action}) does not replay")
-        self._actions = actions
+        self._actions = restore_slot(self.env, saved, self.matcher)
+        return self.observation()
+
+
+def slot_resume_state(env: CollectiveTransportEnv, actions: list[int]) -> dict[str, Any]:
+    """The episode in progress of ``env`` (its scenario and the ``actions`` taken so far) and
+    its generator's state, JSON-ready."""
+    state = env._state()
+    return {
+        "scenario": state.scenario.to_dict(),
+        "actions": list(actions),
+        "generator": _jsonable(env.np_random.bit_generator.state),
+        "next_scenario": env._next_scenario,
+    }
+
+
+def restore_slot(
+    env: CollectiveTransportEnv, saved: dict[str, Any], matcher: Matcher | None = None
+) -> list[int]:
+    """Rebuild in ``env`` the episode of :func:`slot_resume_state` by replaying its decisions
+    through the simulator; returns the actions. ValueError when they do not replay."""
+    try:
+        scenario = Scenario.from_dict(saved["scenario"])
+        actions = [int(a) for a in saved["actions"]]
+        generator = saved["generator"]
         rng = np.random.Generator(getattr(np.random, generator["bit_generator"])())
         rng.bit_generator.state = generator
-        self.env._np_random = rng
-        self.env._next_scenario = int(saved.get("next_scenario", 0))
-        return self.observation()
+    except (KeyError, TypeError, AttributeError, ValueError) as exc:
+        raise ValueError(f"env state: malformed ({exc})") from None
+    env._reset_state({"scenario": scenario})
+    if matcher is not None:
+        matcher.reset()
+    for k, action in enumerate(actions):
+        _, terminated, invalid = env._step_state(action)
+        if invalid or (terminated and k < len(actions) - 1):
+            raise ValueError(f"env state: decision {k} ({action}) does not replay")
+    env._np_random = rng
+    env._next_scenario = int(saved.get("next_scenario", 0))
+    return actions
 
 
 def _jsonable(value: Any) -> Any:

@@ -5,6 +5,13 @@ the graph networks on a CPU machine. :class:`MicroBatchPPO` computes the very sa
 loss of a minibatch, but in chunks of ``micro_batch_size`` states whose gradients add up to the
 minibatch's (each chunk's loss is its share of the minibatch mean; the advantage normalisation
 uses the whole minibatch). Everything else is SB3's PPO, unchanged.
+
+The states of a minibatch are put in order of size (their live tasks, when the policy says:
+``NetworkPolicy.state_sizes``) before they are cut into micro-batches, so that each
+micro-batch holds states of similar sizes and the compacted network
+(:func:`mrta.nn.inputs.compact`) pads little: on a mix of 50- and 250-task scenarios a
+micro-batch is not padded to 250 tasks. The minibatch's gradient is a sum over its states, so
+the order changes it only by rounding.
 """
 
 from __future__ import annotations
@@ -23,6 +30,17 @@ def _chunk(data: Any, start: int, stop: int) -> Any:
     if isinstance(data, dict):
         return {k: v[start:stop] for k, v in data.items()}
     return data[start:stop]
+
+
+def _reorder(data: Any, order: torch.Tensor) -> Any:
+    """A rollout-buffer sample (a NamedTuple of tensors / dicts of tensors) in ``order``."""
+    fields = []
+    for value in data:
+        if isinstance(value, dict):
+            fields.append({k: v[order] for k, v in value.items()})
+        else:
+            fields.append(value[order])
+    return type(data)(*fields)
 
 
 class MicroBatchPPO(PPO):
@@ -59,6 +77,9 @@ class MicroBatchPPO(PPO):
         for epoch in range(self.n_epochs):
             approx_kl_divs = []
             for data in self.rollout_buffer.get(self.batch_size):
+                sizes = getattr(self.policy, "state_sizes", None)
+                if sizes is not None and self.micro_batch_size is not None:
+                    data = _reorder(data, torch.argsort(sizes(data.observations), stable=True))
                 n = len(data.advantages)
                 advantages = data.advantages
                 if self.normalize_advantage and n > 1:

@@ -4,24 +4,36 @@
 party's); the model says which network and SB3 policy to train, its action kind and its
 warm-start loss, and this loop knows nothing else of it.
 
-A run writes into its output folder::
+A run writes into its output folder, a layout meant to be committed to git (small files, one
+of each, replaced rather than accumulated: ``training/<run>/``, docs/training.md)::
 
     config.json              the run's options (the effective rollout size included)
     curve.csv                one row per PPO update: steps, episodes, mean completion, losses, speed
-    checkpoints/step-N.pt    resumable checkpoints (weights, optimizer, counters, RNG, env states)
+    state.pt                 the latest resumable checkpoint (weights, optimizer, counters, RNG,
+                             env states), replaced at every save
     model.pt                 the latest model alone (what plugins and ``mrta run`` load)
+    checkpoints/step-N.pt    the model alone at each of the paper's milestones reached
+    .gitattributes           ``*.pt binary``
 
-Checkpoints are written at the first update boundary at or after each milestone (the paper's
-50K, 100K, 500K, 1M, 2M, 3M, 5M steps), every ``checkpoint_every`` steps, and at the end. With
-the paper's rollout of 50 000 steps the milestones fall exactly on update boundaries.
+``state.pt`` (and ``model.pt``) are replaced at the first update boundary at or after each
+milestone (the paper's 50K, 100K, 500K, 1M, 2M, 3M, 5M steps), every ``checkpoint_every`` steps,
+every ``save_minutes`` minutes of training and at the end; the milestone files are weights only
+(~2 MB each, 7 at most). With the paper's rollout of 50 000 steps the milestones fall exactly on
+update boundaries.
+
+Envs: ``vec="batched"`` (:class:`mrta.rl.vecenv.BatchedEnv`, the default) steps every episode in
+one process and writes the observations in place; ``"dummy"`` and ``"subproc"`` are SB3's
+VecEnvs of :class:`mrta.rl.envs.TrainingEnv` (the same observations, slower). ``mix`` trains on
+a mixture of sizes and variants (:mod:`mrta.rl.mix`); ``observation`` is ``"v1"`` (scale-free,
+docs/env.md) for the built-in models unless asked otherwise.
 
 ``resume`` continues a run exactly: the weights, the optimizer, the step and update counters,
 the RNG streams (torch, numpy, python) and every env's episode in progress are restored as they
-were at the boundary, so N steps then a resume to M steps gives the same weights as M steps in
-one go. Ctrl-C saves the state of the last completed update (the weights do not change while a
-rollout is collected; an interrupted update is redone) and says where. When the latest
-checkpoint is unreadable (a crash or a full disk while it was copied), resume says so and falls
-back to the previous one.
+were at the boundary, so N steps then a resume to M steps gives the same weights and curve as M
+steps in one go. Ctrl-C saves the state of the last completed update (the weights do not change
+while a rollout is collected; an interrupted update is redone) and says where. ``state.pt`` is
+written atomically; when it is unreadable anyway (a copy cut short), resume says so and falls
+back to a resumable ``checkpoints/step-N.pt`` of a run written before this layout, if any.
 
 Every size read from a file (``config.json``, a checkpoint's hyperparameters) is checked
 before anything is allocated: the rollout buffer, the envs and the expert data must fit in the
@@ -56,6 +68,7 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
+from mrta.features import OBSERVATIONS, feature_sizes
 from mrta.files import atomic_write, read_json, write_json
 from mrta.memory import HEADROOM, available_bytes, episode_bytes
 from mrta.rl.checkpoint import (
@@ -67,7 +80,10 @@ from mrta.rl.checkpoint import (
 )
 from mrta.rl.envs import TrainingEnv
 from mrta.rl.learned import LearnedModel, learned_model
+from mrta.rl.mix import PRESETS, ScenarioMix, preset
+from mrta.rl.policies import PRECISIONS, NetworkPolicy
 from mrta.rl.ppo import MicroBatchPPO
+from mrta.rl.vecenv import BatchedEnv
 
 #: The paper's checkpoint steps (Sinkhorn distances at these steps: docs/evaluation.md).
 MILESTONES = (50_000, 100_000, 500_000, 1_000_000, 2_000_000, 3_000_000, 5_000_000)
@@ -88,8 +104,14 @@ CURVE_FIELDS = (
     "update_s",
     "wall_s",
 )
-#: Checkpoint file name of a step count.
+#: Checkpoint file name of a step count (the milestones' weights, in ``checkpoints/``).
 CHECKPOINT_NAME = "step-{:010d}.pt"
+#: The run folder's resumable checkpoint (replaced at every save).
+STATE_NAME = "state.pt"
+#: The run folder's .gitattributes: checkpoints are binary for git.
+GITATTRIBUTES = "*.pt binary\n"
+#: The vectorised envs (``vec``).
+VECS = ("batched", "dummy", "subproc")
 #: Most vectorised envs of a run.
 MAX_ENVS = 256
 #: Largest scenario side of a training run (tasks, robots): the scenario reader's own limit.
@@ -108,6 +130,16 @@ class TrainConfig:
     backward pass (memory only: the gradient is the minibatch's). A run shorter than one
     rollout uses a rollout of the whole run. ``epochs``, ``lr``, ``gamma`` ... are not given in
     the paper: see docs/learned.md for the choices.
+
+    ``observation``: ``"v0"`` or ``"v1"`` (docs/env.md); None: v1 for a network that takes
+    its feature widths (``task_features``, ``robot_features``: CapAM, BiG-CAM), else what the
+    network reads (filled in by :meth:`resolve`). ``mix``: a preset name (``sizes``,
+    ``variants``, ``all``) or a :meth:`mrta.rl.mix.ScenarioMix.to_dict` mapping, replacing
+    ``tasks``, ``robots`` and ``generator``; ``curriculum_steps`` ramps its sizes in.
+    ``precision``: ``"bf16"`` runs the networks' matrix products in bfloat16 (CPU autocast);
+    ``compact``: the networks compute on the live nodes only. ``save_minutes``: replace
+    ``state.pt`` at least this often (0: only at the milestones, ``checkpoint_every`` and the
+    end).
     """
 
     model: str
@@ -118,7 +150,7 @@ class TrainConfig:
     steps: int = 5_000_000
     seed: int = 0
     n_envs: int = 1
-    vec: str = "dummy"
+    vec: str = "batched"
     n_steps: int = 50_000
     batch_size: int = 10_000
     micro_batch: int = 1_000
@@ -142,6 +174,12 @@ class TrainConfig:
     expert_epochs: int = 20
     expert_lr: float = 1e-3
     threads: int = 0
+    observation: str | None = None
+    mix: Any = None
+    curriculum_steps: int = 0
+    precision: str = "fp32"
+    compact: bool = True
+    save_minutes: float = 10.0
     # Filled in by the run: the rollout per env and minibatch actually used.
     rollout_per_env: int = 0
     effective_batch: int = 0
@@ -164,7 +202,7 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}: {value!r} must be an integer >= 1")
-        for name in ("checkpoint_every", "threads", "seed"):
+        for name in ("checkpoint_every", "threads", "seed", "curriculum_steps"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"{name}: {value!r} must be an integer >= 0")
@@ -188,8 +226,27 @@ class TrainConfig:
             raise ValueError(f"exploration: {self.exploration!r} must be 'sample' or 'epsilon'")
         if self.greedy not in ("mean", "median"):
             raise ValueError(f"greedy: {self.greedy!r} must be 'mean' or 'median'")
-        if self.vec not in ("dummy", "subproc"):
-            raise ValueError(f"vec: {self.vec!r} must be 'dummy' or 'subproc'")
+        if self.vec not in VECS:
+            raise ValueError(f"vec: {self.vec!r} must be one of {', '.join(VECS)}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(
+                f"precision: {self.precision!r} must be one of {', '.join(PRECISIONS)}"
+            )
+        if not isinstance(self.compact, bool):
+            raise ValueError(f"compact: {self.compact!r} must be true or false")
+        if (
+            isinstance(self.save_minutes, bool)
+            or not isinstance(self.save_minutes, (int, float))
+            or not 0 <= self.save_minutes < math.inf
+        ):
+            raise ValueError(f"save_minutes: {self.save_minutes!r} must be a number >= 0")
+        if self.observation is not None and self.observation not in OBSERVATIONS:
+            raise ValueError(
+                f"observation: {self.observation!r} must be one of {', '.join(OBSERVATIONS)}"
+            )
+        mix = self.scenario_mix()  # ValueError naming a bad mix
+        if mix is not None and mix.curriculum_steps and self.vec == "subproc":
+            raise ValueError("curriculum_steps: needs --vec batched or dummy (not subproc)")
         if self.target_kl is not None and not self.target_kl > 0:
             raise ValueError(f"target_kl: {self.target_kl!r} must be > 0")
         for name, high in (("tasks", MAX_SIZE), ("robots", MAX_SIZE), ("n_envs", MAX_ENVS)):
@@ -199,7 +256,7 @@ class TrainConfig:
             raise ValueError(f"arch: {self.arch!r} must be a dict of hyperparameters")
         if not isinstance(self.generator, dict):
             raise ValueError(f"generator: {self.generator!r} must be a dict of options")
-        network_skeleton(learned.network, self.arch, "arch", self.model)  # fits, in size too
+        resolve_observation(learned, self.arch, self.observation, self.model)
         if self.init_from_expert and learned.imitation is None:
             raise ValueError(
                 f"init_from_expert: model {self.model!r} has no warm start (its "
@@ -224,10 +281,11 @@ class TrainConfig:
         it), its envs' episodes and, with ``init_from_expert``, the expert's decision states
         (about N_T + N_R per episode). The network and its activations are not included."""
         learned = learned or self.learned()
-        t, r = self.tasks, self.robots
-        # TrainingEnv's observation, float32 in the buffer: task features and mask, robot
-        # features and mask, robot, bigraph mask, action mask, time, depot.
-        observation = 4 * (5 * t + 6 * r + r * t + t + 5)
+        t, r = self.sizes()
+        # The training observation in the buffer (SB3 keeps each key's dtype): float32
+        # features, int8 masks (v0: 4 + 5 features and the depot; v1: 5 + 8).
+        n_tf, n_rf = feature_sizes(self.observation or "v1")
+        observation = 4 * (n_tf * t + n_rf * r + 4) + (t + r + r * t + 1 + t) + 8
         action = 4 * r * t if learned.action == "bigraph" else 4
         step = observation + action + 4 * 6  # reward, return, value, log-prob, advantage, start
         rollout = 2 * min(self.n_steps, self.steps) * step
@@ -237,6 +295,37 @@ class TrainConfig:
             states = self.expert_episodes * (t + r)
             expert = 2 * states * (observation + 4 * r * t + 8 * r)
         return int(rollout + envs + expert)
+
+    def sizes(self) -> tuple[int, int]:
+        """The padded (tasks, robots) of the run: the mix's largest, or ``tasks``, ``robots``."""
+        mix = self.scenario_mix()
+        return (mix.max_tasks, mix.max_robots) if mix is not None else (self.tasks, self.robots)
+
+    def scenario_mix(self) -> ScenarioMix | None:
+        """The :class:`~mrta.rl.mix.ScenarioMix` of ``mix`` (None without one)."""
+        if self.mix is None:
+            return None
+        if isinstance(self.mix, str):
+            if self.mix not in PRESETS:
+                raise ValueError(
+                    f"mix: {self.mix!r} is not one of {', '.join(PRESETS)} (or a mix object)"
+                )
+            return preset(self.mix, self.curriculum_steps)
+        mix = ScenarioMix.from_dict(self.mix)
+        if self.curriculum_steps:
+            mix = ScenarioMix(mix.entries, self.curriculum_steps)
+        return mix
+
+    def resolve(self) -> None:
+        """Fill in the observation (and the network's feature widths in ``arch``) and spell
+        a preset mix out, so that ``config.json`` describes the run completely."""
+        observation, arch = resolve_observation(
+            self.learned(), self.arch, self.observation, self.model
+        )
+        self.observation, self.arch = observation, arch
+        mix = self.scenario_mix()
+        if mix is not None:
+            self.mix = {"entries": mix.to_dict()["entries"]}
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
@@ -251,7 +340,46 @@ class TrainConfig:
             raise ValueError(f"config: unknown options {unknown}")
         data = dict(data)
         data["milestones"] = tuple(data.get("milestones", MILESTONES))
+        # A run written before observation v1 and the batched envs read v0, in SB3's envs.
+        data.setdefault("observation", "v0")
+        data.setdefault("vec", "dummy")
         return cls(**data)
+
+
+def accepts_feature_widths(network: Any) -> bool:
+    """Whether ``network(**arch)`` takes ``task_features`` and ``robot_features``."""
+    import inspect
+
+    try:
+        parameters = inspect.signature(network).parameters
+    except (TypeError, ValueError):
+        return False
+    return "task_features" in parameters and "robot_features" in parameters
+
+
+def resolve_observation(
+    learned: LearnedModel, arch: dict[str, Any], observation: str | None, model: str
+) -> tuple[str, dict[str, Any]]:
+    """(the observation a run trains on, the network's hyperparameters for it).
+
+    A network that takes its feature widths gets those of ``observation`` (default v1); any
+    other reads what it reads (its ``observation`` attribute, v0 without one), and asking it
+    for another is a ValueError. The network is built on torch's meta device to check.
+    """
+    arch = dict(arch)
+    if accepts_feature_widths(learned.network):
+        requested = observation or "v1"
+        n_tf, n_rf = feature_sizes(requested)
+        arch.setdefault("task_features", n_tf)
+        arch.setdefault("robot_features", n_rf)
+    skeleton = network_skeleton(learned.network, arch, "arch", model)  # fits, in size too
+    reads = getattr(skeleton, "observation", "v0")
+    if observation is not None and reads != observation:
+        raise ValueError(
+            f"observation: model {model!r} with architecture {arch} reads observation "
+            f"{reads!r}, not {observation!r}"
+        )
+    return reads, arch
 
 
 @dataclass
@@ -269,16 +397,57 @@ class TrainResult:
 
 # ---- vectorised envs -------------------------------------------------------------------------
 def make_vec_env(config: TrainConfig) -> VecEnv:
-    """The ``n_envs`` training envs (DummyVecEnv in-process, or SubprocVecEnv)."""
+    """The ``n_envs`` training envs: :class:`~mrta.rl.vecenv.BatchedEnv` (``vec="batched"``),
+    or SB3's DummyVecEnv / SubprocVecEnv of :class:`~mrta.rl.envs.TrainingEnv`."""
+    action = config.learned().action
+    observation = config.observation or "v1"
+    mix = config.scenario_mix()
+    if config.vec == "batched":
+        return BatchedEnv(
+            config.n_envs,
+            config.tasks,
+            config.robots,
+            action=action,
+            generator=dict(config.generator),
+            observation=observation,
+            mix=mix,
+        )
     factory = partial(
         TrainingEnv,
         config.tasks,
         config.robots,
-        action=config.learned().action,
+        action=action,
         generator=dict(config.generator),
+        observation=observation,
+        mix=mix,
     )
     fns: list[Callable[[], gym.Env]] = [factory] * config.n_envs
     return SubprocVecEnv(fns) if config.vec == "subproc" else DummyVecEnv(fns)
+
+
+def env_mix(env: VecEnv) -> ScenarioMix | None:
+    """The scenario mix the envs draw from, in this process (None: none, or subprocesses)."""
+    if isinstance(env, BatchedEnv):
+        return env.mix
+    if isinstance(env, DummyVecEnv):
+        inner = getattr(env.envs[0], "env", None)
+        return getattr(inner, "sampler", None)
+    return None
+
+
+def env_states(env: VecEnv) -> list[dict[str, Any]]:
+    """Every env's episode in progress, JSON-ready (for a checkpoint)."""
+    if isinstance(env, BatchedEnv):
+        return env.resume_states()
+    return env.env_method("resume_state")
+
+
+def restore_env_states(env: VecEnv, states: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """Rebuild the episodes of :func:`env_states`; returns the batch of observations."""
+    if isinstance(env, BatchedEnv):
+        return {k: v.copy() for k, v in env.restore_states(states).items()}
+    observations = [env.env_method("restore", s, indices=[i])[0] for i, s in enumerate(states)]
+    return _stack_observations(env, observations)
 
 
 def _stack_observations(
@@ -300,6 +469,8 @@ def build_model(config: TrainConfig, env: VecEnv) -> MicroBatchPPO:
     """The PPO model of ``config`` on ``env`` (seeded with ``config.seed``)."""
     learned = config.learned()
     policy_kwargs: dict[str, Any] = {"arch": dict(config.arch)}
+    if issubclass(learned.policy, NetworkPolicy):
+        policy_kwargs.update(precision=config.precision, compact=config.compact)
     known = {f.name for f in fields(TrainConfig)}
     for option in learned.policy_options:
         if option not in known:
@@ -467,6 +638,7 @@ class TrainingMonitor(BaseCallback):
         self.log = log
         self.checkpoints: list[Path] = []
         self.snapshot: Checkpoint | None = None
+        self._saved_at = time.perf_counter()
         self._bar: Any = None
         self._rollout_completions: list[float] = []
         self._rollout_lengths: list[int] = []
@@ -514,6 +686,9 @@ class TrainingMonitor(BaseCallback):
     def _on_rollout_start(self) -> None:
         if self.model.num_timesteps > self._last_boundary:
             self._boundary()
+        mix = env_mix(self.training_env)
+        if mix is not None:
+            mix.steps = int(self.model.num_timesteps)
         self.snapshot = self.capture()
         self._rollout_t0 = time.perf_counter()
         self._set_postfix("collecting")
@@ -583,19 +758,26 @@ class TrainingMonitor(BaseCallback):
         write_curve(self.out / "curve.csv", self.rows)
         self._rollout_completions, self._rollout_lengths = [], []
         previous, self._last_boundary = self._last_boundary, now
-        due = any(previous < m <= now for m in self.config.milestones)
+        milestone = any(previous < m <= now for m in self.config.milestones)
         every = self.config.checkpoint_every
-        due = due or (every > 0 and now // every > previous // every)
+        due = milestone or (every > 0 and now // every > previous // every)
         due = due or now >= self.config.steps
+        minutes = self.config.save_minutes
+        due = due or (minutes > 0 and time.perf_counter() - self._saved_at >= 60 * minutes)
         if due:
-            self.checkpoints.append(self.save(self.capture()))
+            checkpoint = self.capture()
+            state = self.save(checkpoint)
+            if milestone:
+                self.checkpoints.append(self.save_milestone(checkpoint))
+            if state not in self.checkpoints:
+                self.checkpoints.append(state)
 
     def capture(self) -> Checkpoint:
         """The resume state of the run now (at an update boundary)."""
         model = self.model
         opt_tensors, opt_meta = _optimizer_state(model.policy.optimizer)
         rng_tensors, rng_meta = _rng_state()
-        envs = cast(VecEnv, model.get_env()).env_method("resume_state")
+        envs = env_states(cast(VecEnv, model.get_env()))
         resume = {
             "num_timesteps": int(model.num_timesteps),
             "n_updates": int(model._n_updates),
@@ -616,18 +798,37 @@ class TrainingMonitor(BaseCallback):
         weights = {k: v.detach().clone() for k, v in net.state_dict().items()}
         tensors = {k: v.detach().clone() for k, v in {**opt_tensors, **rng_tensors}.items()}
         return Checkpoint(
-            self.config.model, dict(getattr(net, "arch", {})), weights, training, resume, tensors
+            self.config.model,
+            dict(getattr(net, "arch", {})),
+            weights,
+            training,
+            resume,
+            tensors,
+            self.config.observation or "v0",
         )
 
     def save(self, checkpoint: Checkpoint) -> Path:
-        """Write a resumable checkpoint and refresh ``model.pt``."""
-        steps = _steps(checkpoint)
-        path = save_checkpoint(self.out / "checkpoints" / CHECKPOINT_NAME.format(steps), checkpoint)
-        save_checkpoint(
-            self.out / "model.pt",
-            Checkpoint(checkpoint.model, checkpoint.arch, checkpoint.weights, checkpoint.training),
-        )
+        """Replace the resumable ``state.pt`` and ``model.pt`` (atomic writes)."""
+        path = save_checkpoint(self.out / STATE_NAME, checkpoint)
+        save_checkpoint(self.out / "model.pt", model_only(checkpoint))
+        self._saved_at = time.perf_counter()
         return path
+
+    def save_milestone(self, checkpoint: Checkpoint) -> Path:
+        """The model alone at a milestone: ``checkpoints/step-N.pt``."""
+        name = CHECKPOINT_NAME.format(_steps(checkpoint))
+        return save_checkpoint(self.out / "checkpoints" / name, model_only(checkpoint))
+
+
+def model_only(checkpoint: Checkpoint) -> Checkpoint:
+    """The checkpoint without its resume state (what plugins load; a few MB less)."""
+    return Checkpoint(
+        checkpoint.model,
+        checkpoint.arch,
+        checkpoint.weights,
+        checkpoint.training,
+        observation=checkpoint.observation,
+    )
 
 
 def training_metadata(
@@ -639,6 +840,7 @@ def training_metadata(
         "seed": config.seed,
         "tasks": config.tasks,
         "robots": config.robots,
+        "observation": config.observation,
         "config": config.to_dict(),
         "warm_start": warm_start_report,
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -683,7 +885,10 @@ def read_curve(path: Path) -> list[dict[str, Any]]:
 
 
 def latest_checkpoint(out: Path) -> Path | None:
-    """The checkpoint with the most steps in ``out/checkpoints`` (None if there is none)."""
+    """The run's ``state.pt``, else its checkpoint with the most steps in ``out/checkpoints``
+    (None if there is none)."""
+    if (out / STATE_NAME).is_file():
+        return out / STATE_NAME
     found = sorted((out / "checkpoints").glob("step-*.pt"))
     return found[-1] if found else None
 
@@ -734,14 +939,17 @@ def _check_resume_state(checkpoint: Checkpoint, path: Path) -> dict[str, Any]:
 def usable_checkpoint(
     out: Path, model: str, log: Callable[[str], None] = print
 ) -> tuple[Path, Checkpoint]:
-    """The newest checkpoint of ``out/checkpoints`` that reads and holds a training state.
+    """The run's ``state.pt``, or else the newest checkpoint of ``out/checkpoints`` that reads
+    and holds a training state (a run folder written before ``state.pt`` existed).
 
     An unreadable one (truncated, corrupt, digest mismatch, malformed) is skipped with a line
     saying so, and the previous one is tried; ValueError when none is usable.
     """
     found = sorted((out / "checkpoints").glob("step-*.pt"))
+    if (out / STATE_NAME).is_file():
+        found.append(out / STATE_NAME)
     if not found:
-        raise ValueError(f"resume: {out}/checkpoints holds no checkpoint")
+        raise ValueError(f"resume: {out} holds no {STATE_NAME} (nor checkpoints/step-N.pt)")
     problems: list[str] = []
     for path in reversed(found):
         try:
@@ -758,8 +966,8 @@ def usable_checkpoint(
             )
         return path, checkpoint
     raise ValueError(
-        f"resume: no usable checkpoint in {out / 'checkpoints'} ({len(found)} tried): "
-        + "; ".join(problems)
+        f"resume: no usable checkpoint in {out} ({len(found)} tried; a state.pt committed "
+        "to git can be taken back from the previous commit): " + "; ".join(problems)
     )
 
 
@@ -787,6 +995,7 @@ def train(
     config: TrainConfig, *, progress: bool = True, log: Callable[[str], None] = print
 ) -> TrainResult:
     """Train a fresh model as ``config`` says (see the module docstring for the output)."""
+    config.resolve()
     config.validate()
     out = Path(config.out)
     if latest_checkpoint(out) is not None:
@@ -803,6 +1012,9 @@ def train(
         report = None
         if config.init_from_expert:
             report = _warm_start(config, model, log)
+        out.mkdir(parents=True, exist_ok=True)
+        if not (out / ".gitattributes").exists():
+            atomic_write(out / ".gitattributes", lambda f: f.write(GITATTRIBUTES))
         write_json(
             out / "config.json",
             {
@@ -864,10 +1076,10 @@ def resume(
         except RuntimeError as exc:
             raise ValueError(f"resume: {path}: weights do not fit ({exc})") from None
         _load_optimizer(model.policy.optimizer, checkpoint.tensors, state["optimizer"])
-        observations = [
-            env.env_method("restore", s, indices=[i])[0] for i, s in enumerate(state["envs"])
-        ]
-        model._last_obs = _stack_observations(env, observations)
+        mix = env_mix(env)
+        if mix is not None:
+            mix.steps = done
+        model._last_obs = restore_env_states(env, state["envs"])
         model._last_episode_starts = np.asarray(state["episode_starts"], dtype=bool)
         model.num_timesteps = done
         model._n_updates = int(state["n_updates"])

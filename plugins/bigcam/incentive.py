@@ -84,6 +84,8 @@ class BiGCAMIncentive(IncentiveModel[TransportState]):
                 raise ValueError(f"threads: {threads!r} must be an integer >= 1")
             torch.set_num_threads(threads)
         self.net = network.eval()
+        #: The observation version the network reads (its feature widths; docs/env.md).
+        self.observation: str = network.observation
         self.bigraph, self.peers, self.n_tasks = bigraph, peers, tasks
         self.label = "BiG-CAM (nearest)" if bigraph == "nearest" else type(self).label
         self.sample = bool(sample)
@@ -109,7 +111,10 @@ class BiGCAMIncentive(IncentiveModel[TransportState]):
         if self.bigraph == "full":
             return np.arange(state.n_robots), np.arange(state.n_tasks)
         here = state.robot_xy[robot]
-        peers = np.flatnonzero(~state.robot_retired)
+        active = ~state.robot_retired
+        if self.observation != "v0":  # v1 masks failed robots too: they never decide again
+            active = active & ~state.robot_failed
+        peers = np.flatnonzero(active)
         peers = peers[peers != robot]
         d = np.linalg.norm(state.robot_xy[peers] - here, axis=1)
         robots = np.sort(np.append(peers[np.argsort(d, kind="stable")[: self.peers]], robot))
@@ -125,7 +130,7 @@ class BiGCAMIncentive(IncentiveModel[TransportState]):
         edges = np.zeros((n_r, n_t), dtype=bool)
         if tasks.size == 0:
             return mu, sigma, edges
-        x = from_state(state)
+        x = from_state(state, observation=self.observation)
         full = self.bigraph == "full"
         if not full:
             x = select(x, tasks=torch.from_numpy(tasks), robots=torch.from_numpy(robots))

@@ -20,7 +20,7 @@ import torch
 from gymnasium import spaces
 from torch import nn
 
-from mrta.nn.inputs import ModelInputs, from_observation
+from mrta.nn.inputs import Compaction, ModelInputs, from_observation
 from mrta.rl.expert import ExpertBatch, expert_log_weights, matching_hinge
 from mrta.rl.learned import LearnedModel
 from mrta.rl.policies import NetworkPolicy
@@ -74,10 +74,12 @@ class BiGCAMActorCritic(NetworkPolicy):
         mu, sigma, value = self.net(x)
         return mu, sigma, bigcam_net.edge_mask(x), value
 
-    def forward(
-        self, obs: Any, deterministic: bool = False
+    def _act(
+        self, x: ModelInputs, where: Compaction, deterministic: bool
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        mu, sigma, edges, value = self._evaluate(obs)
+        mu, sigma, value = self.net(x)
+        mu, sigma = mu.float(), sigma.float()
+        edges = bigcam_net.edge_mask(x)
         greedy = bigcam_net.greedy_log_weights(mu, sigma, self.greedy)
         if deterministic:
             z = greedy
@@ -87,18 +89,23 @@ class BiGCAMActorCritic(NetworkPolicy):
                 z = torch.where(torch.rand_like(mu) < self.epsilon, z, greedy)
         z = z.masked_fill(~edges, 0.0)
         logp = bigcam_net.log_prob(z, mu, sigma, edges)
-        return z.flatten(1), value.unsqueeze(-1), logp
+        return where.edges_to_full(z), value, logp
 
-    def evaluate_actions(
-        self, obs: Any, actions: torch.Tensor
+    def _score(
+        self, x: ModelInputs, where: Compaction, actions: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        mu, sigma, edges, value = self._evaluate(obs)
-        z = actions.reshape(mu.shape)
+        mu, sigma, value = self.net(x)
+        mu, sigma = mu.float(), sigma.float()
+        edges = bigcam_net.edge_mask(x)
+        z = where.edges_from_full(actions.float())
         return (
-            value.unsqueeze(-1),
+            value,
             bigcam_net.log_prob(z, mu, sigma, edges),
             bigcam_net.entropy(sigma, edges),
         )
+
+    def _value(self, x: ModelInputs) -> torch.Tensor:
+        return self.net(x)[2]
 
 
 def imitation(net: nn.Module, batch: ExpertBatch) -> tuple[torch.Tensor, torch.Tensor]:

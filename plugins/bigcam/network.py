@@ -22,7 +22,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from mrta.features import ROBOT_FEATURES, TASK_FEATURES
+from mrta.features import ROBOT_FEATURES, TASK_FEATURES, observation_of
 from mrta.nn.attention import AttentionDecoder, DecoderKeys
 from mrta.nn.gcaps import GCAPSEncoder, masked_mean
 from mrta.nn.inputs import ModelInputs, robot_node_features, task_node_features
@@ -38,6 +38,8 @@ ARCH_LIMITS = {
     "powers": (1, 8),
     "hops": (0, 8),
     "heads": (1, 64),
+    "task_features": (1, 64),
+    "robot_features": (1, 64),
 }
 #: Offset of the std decoder's logit, so that an untrained model starts with sigma ~ 0.25.
 _STD_OFFSET = 2.0
@@ -60,6 +62,8 @@ class BiGCAMNet(nn.Module):
         heads: attention heads (8).
         mean_clip: bound M of |mu| (log-weights in [-M, M]; 5: weights within e^+-5).
         std_min, std_max: bounds of sigma (0.01, 2).
+        task_features, robot_features: the input feature widths: 4 and 5 read observation v0,
+            5 and 8 read v1 (:func:`mrta.features.feature_sizes`).
     """
 
     kind = "bigcam"
@@ -74,6 +78,8 @@ class BiGCAMNet(nn.Module):
         mean_clip: float = 5.0,
         std_min: float = 0.01,
         std_max: float = 2.0,
+        task_features: int = TASK_FEATURES,
+        robot_features: int = ROBOT_FEATURES,
     ) -> None:
         super().__init__()
         self.arch = {
@@ -85,6 +91,8 @@ class BiGCAMNet(nn.Module):
             "mean_clip": mean_clip,
             "std_min": std_min,
             "std_max": std_max,
+            "task_features": task_features,
+            "robot_features": robot_features,
         }
         check_architecture(
             "bigcam",
@@ -105,8 +113,13 @@ class BiGCAMNet(nn.Module):
             float(std_min),
             float(std_max),
         )
-        self.task_encoder = GCAPSEncoder(TASK_FEATURES, hidden, layers, powers, hops)
-        self.robot_encoder = GCAPSEncoder(ROBOT_FEATURES, hidden, layers, powers, hops)
+        #: The observation version the network reads ("v0", "v1"; from its feature widths).
+        try:
+            self.observation = observation_of(task_features, robot_features)
+        except ValueError as exc:
+            raise ValueError(f"bigcam architecture: {exc}") from None
+        self.task_encoder = GCAPSEncoder(task_features, hidden, layers, powers, hops)
+        self.robot_encoder = GCAPSEncoder(robot_features, hidden, layers, powers, hops)
         self.mean_decoder = AttentionDecoder(hidden, heads)
         self.std_decoder = AttentionDecoder(hidden, heads)
         self.value_head = nn.Sequential(
@@ -136,7 +149,7 @@ class BiGCAMNet(nn.Module):
         value = self.value_head(
             torch.cat([tasks.pooled, masked_mean(robots, x.robot_mask), x.time], -1)
         ).squeeze(-1)
-        return mu, sigma, value
+        return mu, sigma, value.float()
 
     def forward(self, x: ModelInputs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         return self.forward_encoded(x, self.encode_tasks(x))

@@ -8,12 +8,13 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import torch
 from torch import nn
 
-from mrta.nn.inputs import ModelInputs, from_observation
+from mrta.nn.inputs import Compaction, ModelInputs, from_observation
 from mrta.rl.expert import ExpertBatch, decision_loss
 from mrta.rl.learned import LearnedModel
 from mrta.rl.policies import NetworkPolicy
@@ -24,30 +25,41 @@ ARCH = {"hidden": 128, "layers": 2, "powers": 3, "hops": 2, "heads": 8}
 
 
 class CapAMActorCritic(NetworkPolicy):
-    """CapAM: a categorical policy over the depot and the tasks."""
+    """CapAM: a categorical policy over the depot and the tasks.
+
+    The network runs on the compact batch (live tasks only, :func:`mrta.nn.inputs.compact`):
+    a compact action ``k`` (1..T_c) is the env's task ``1 + where.tasks[k - 1]``.
+    """
 
     network_class = CapAMNet
 
     def _evaluate(self, obs: Any) -> tuple[torch.Tensor, torch.Tensor]:
         return self.net(from_observation(obs))
 
-    def forward(
-        self, obs: Any, deterministic: bool = False
+    def _act(
+        self, x: ModelInputs, where: Compaction, deterministic: bool
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        logp, value = self._evaluate(obs)
-        actions = logp.argmax(-1) if deterministic else torch.multinomial(logp.exp(), 1).squeeze(-1)
-        return actions, value.unsqueeze(-1), logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+        logp, value = self.net(x)
+        logp = logp.float()
+        chosen = logp.argmax(-1) if deterministic else torch.multinomial(logp.exp(), 1).squeeze(-1)
+        taken = logp.gather(-1, chosen.unsqueeze(-1)).squeeze(-1)
+        task = where.tasks.gather(1, (chosen - 1).clamp_min(0).unsqueeze(-1)).squeeze(-1)
+        actions = torch.where(chosen > 0, task + 1, torch.zeros_like(task))
+        return actions, value, taken
 
-    def evaluate_actions(
-        self, obs: Any, actions: torch.Tensor
+    def _score(
+        self, x: ModelInputs, where: Compaction, actions: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        logp, value = self._evaluate(obs)
-        actions = actions.reshape(-1).long()
-        taken = logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+        logp, value = self.net(x)
+        logp = logp.float()
+        full = where.actions_to_full(logp, -math.inf)
+        taken = full.gather(-1, actions.reshape(-1, 1).long()).squeeze(-1)
         finite = torch.isfinite(logp)
-        p = logp.exp()
-        entropy = -(p * torch.where(finite, logp, torch.zeros_like(logp))).sum(-1)
-        return value.unsqueeze(-1), taken, entropy
+        entropy = -(logp.exp() * torch.where(finite, logp, torch.zeros_like(logp))).sum(-1)
+        return value, taken, entropy
+
+    def _value(self, x: ModelInputs) -> torch.Tensor:
+        return self.net(x)[1]
 
 
 def imitation(net: nn.Module, batch: ExpertBatch) -> tuple[torch.Tensor, torch.Tensor]:

@@ -18,7 +18,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from mrta.features import ROBOT_FEATURES, TASK_FEATURES
+from mrta.features import ROBOT_FEATURES, TASK_FEATURES, observation_of
 from mrta.nn.attention import AttentionDecoder, DecoderKeys, MultiHeadAttention
 from mrta.nn.gcaps import GCAPSEncoder, masked_mean
 from mrta.nn.inputs import ModelInputs, robot_node_features, task_node_features
@@ -33,6 +33,8 @@ ARCH_LIMITS = {
     "powers": (1, 8),
     "hops": (0, 8),
     "heads": (1, 64),
+    "task_features": (1, 64),
+    "robot_features": (1, 64),
 }
 
 
@@ -53,6 +55,8 @@ class CapAMNet(nn.Module):
         hops: GCAPS Laplacian powers K (2).
         heads: attention heads (8).
         clip: tanh clipping C of the pointer logits (10, as Kool et al.).
+        task_features, robot_features: the input feature widths: 4 and 5 read observation v0,
+            5 and 8 read v1 (:func:`mrta.features.feature_sizes`).
     """
 
     kind = "capam"
@@ -65,6 +69,8 @@ class CapAMNet(nn.Module):
         hops: int = 2,
         heads: int = 8,
         clip: float = 10.0,
+        task_features: int = TASK_FEATURES,
+        robot_features: int = ROBOT_FEATURES,
     ) -> None:
         super().__init__()
         self.arch = {
@@ -74,16 +80,23 @@ class CapAMNet(nn.Module):
             "hops": hops,
             "heads": heads,
             "clip": clip,
+            "task_features": task_features,
+            "robot_features": robot_features,
         }
         check_architecture("capam", self.arch, ARCH_LIMITS, {"clip": (0.0, 1e3)})
         if hidden % heads:
             raise ValueError(
                 f"capam architecture: hidden = {hidden} must be divisible by heads = {heads}"
             )
+        #: The observation version the network reads ("v0", "v1"; from its feature widths).
+        try:
+            self.observation = observation_of(task_features, robot_features)
+        except ValueError as exc:
+            raise ValueError(f"capam architecture: {exc}") from None
         self.clip = float(clip)
-        self.task_encoder = GCAPSEncoder(TASK_FEATURES, hidden, layers, powers, hops)
+        self.task_encoder = GCAPSEncoder(task_features, hidden, layers, powers, hops)
         self.depot_key = nn.Parameter(torch.randn(hidden) / math.sqrt(hidden))
-        self.robot_embed = nn.Linear(ROBOT_FEATURES, hidden)
+        self.robot_embed = nn.Linear(robot_features, hidden)
         self.peers = MultiHeadAttention(hidden, heads)
         self.context = nn.Linear(3 * hidden + 1, hidden)
         self.decoder = AttentionDecoder(hidden, heads)
@@ -110,7 +123,7 @@ class CapAMNet(nn.Module):
         scores = self.decoder(context.unsqueeze(1), tasks.keys, x.action_mask).squeeze(1)
         logits = (self.clip * torch.tanh(scores)).masked_fill(~x.action_mask, -math.inf)
         value = self.value_head(torch.cat([tasks.pooled, context, x.time], -1)).squeeze(-1)
-        return torch.log_softmax(logits, -1), value
+        return torch.log_softmax(logits, -1), value.float()
 
     def forward(self, x: ModelInputs) -> tuple[torch.Tensor, torch.Tensor]:
         return self.forward_encoded(x, self.encode_tasks(x))

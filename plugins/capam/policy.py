@@ -52,6 +52,8 @@ class CapAMPolicy(Policy[TransportState]):
                 raise ValueError(f"threads: {threads!r} must be an integer >= 1")
             torch.set_num_threads(threads)
         self.net = network.eval()
+        #: The observation version the network reads (its feature widths; docs/env.md).
+        self.observation: str = network.observation
         self.sample = bool(sample)
         self.rng = np.random.default_rng(0)
         self._tasks = TaskCache()
@@ -65,7 +67,7 @@ class CapAMPolicy(Policy[TransportState]):
 
     def log_probs(self, state: TransportState, robot: int) -> np.ndarray:
         """(1 + N_T,) log-probabilities of ``robot``'s actions (-inf where infeasible)."""
-        x, live = live_inputs(state, robot)
+        x, live = live_inputs(state, robot, self.observation)
         with torch.inference_mode():
             tasks: CapAMTasks = self._tasks.get(x, live, self.net.encode_tasks)
             logp, _ = self.net.forward_encoded(x, tasks)

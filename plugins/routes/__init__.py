@@ -17,13 +17,14 @@ At each decision of robot r (docs/optimality.md, "Route plans", gives the reason
 - a task of the plan that is not released while r is away from the depot sends r home first
   (the trip is cut there and goes on from the depot once the task is released);
 - a task that no wait can make feasible (fully reserved by another robot, its deadline out of
-  reach, the payload spent by an over-full trip, out of range) is skipped with a
-  RuntimeWarning and kept in ``skipped``; with ``on_infeasible="error"`` it is refused
-  (ValueError).
+  reach, out of range) is skipped with a RuntimeWarning and kept in ``skipped``; with
+  ``on_infeasible="error"`` it is refused (ValueError).
 
-The robot leaves a finished plan's robots waiting at the depot until nothing is left to do
-(they then retire under the usual rule). The replay reads only the deciding robot's row of the
-state and ``task_released``: it peeks at nothing unreleased.
+The rules decide the rest: a robot whose payload is spent (a trip over the capacity) or that has
+nothing feasible is sent to the depot without being asked (a forced move), and its plan goes on
+from there; a robot whose plan is done waits at the depot until nothing is left to do and then
+retires under the usual rule. The replay reads the deciding robot's node, its row of the
+feasibility mask and ``task_released``: it peeks at nothing unreleased.
 """
 
 from __future__ import annotations
@@ -54,6 +55,8 @@ class RoutePlan(Policy[TransportState]):
     Attributes:
         skipped: the steps skipped in the last episode: ``{"robot", "task", "time", "why"}``.
     """
+
+    benchmark = False  # needs a plan: not in the default `mrta benchmark` set
 
     name = "routes"
     label = "Routes"  # how reports name it
@@ -159,15 +162,13 @@ class RoutePlan(Policy[TransportState]):
         if self.on_infeasible == "error":
             raise ValueError(f"{where} is infeasible ({why})")
         self.skipped.append({"robot": robot, "task": step, "time": float(state.time), "why": why})
-        warnings.warn(f"routes: {where} is skipped ({why})", RuntimeWarning, stacklevel=3)
+        warnings.warn(f"routes: {where} is skipped ({why})", RuntimeWarning, stacklevel=2)
 
 
 def _why(state: TransportState, robot: int, task: int) -> str:
     """Why task ``task`` (0-based) is infeasible for ``robot`` now (what the state shows)."""
     if state.task_unreserved[task] <= 0:
         return "its demand is already reserved"
-    if state.robot_payload[robot] <= 0:
-        return "the payload is spent: the trip carries more than the capacity"
     if state.arrival[robot, task] > state.deadline[task]:
         return (
             f"it would arrive at {state.arrival[robot, task]:.6g}, after its deadline "
