@@ -151,9 +151,10 @@ def installed_allocators(
     With ``matchers``, every incentive allocator comes once per matcher, labelled
     ``name+matcher`` (just ``name`` for the default, hungarian); direct policies come once.
     """
+    from mrta.bench import installed_allocators as default_set
+
     reg = plugins.registry()
-    known = sorted(set(reg.entries["incentive"]) | set(reg.entries["policy"]))
-    chosen = list(names) if names else known
+    chosen = list(names) if names else sorted(default_set())  # planners opt out: benchmark=False
     made: dict[str, Allocator] = {}
     skipped: dict[str, str] = {}
     for name in chosen:

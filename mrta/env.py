@@ -50,6 +50,7 @@ from mrta.features import (
     robot_features,
     robot_features_v1,
     robot_mask_v1,
+    scales_v1,
     similarity_adjacency,
     task_features,
     task_features_v1,
@@ -299,9 +300,10 @@ def write_observation_v1(state: State, obs: dict[str, Any], row: int | None = No
     at batch row ``row`` when the arrays have a batch axis. Padding stays as it was (zero)."""
     n_t, n_r = state.n_tasks, state.n_robots
     at: tuple[Any, ...] = () if row is None else (row,)
-    task_features_v1(state, obs["task_features"][(*at, slice(0, n_t))])
+    scales = scales_v1(state)
+    task_features_v1(state, obs["task_features"][(*at, slice(0, n_t))], scales)
     task_mask_v1(state, obs["task_mask"][(*at, slice(0, n_t))])
-    robot_features_v1(state, obs["robot_features"][(*at, slice(0, n_r))])
+    robot_features_v1(state, obs["robot_features"][(*at, slice(0, n_r))], scales)
     obs["robot_mask"][(*at, slice(0, n_r))] = robot_mask_v1(state)
     robot = state.robot
     if row is None:
@@ -315,7 +317,7 @@ def write_observation_v1(state: State, obs: dict[str, Any], row: int | None = No
         action_mask[1 : n_t + 1] = state.feasible[robot]
     else:
         action_mask[1 : n_t + 1] = 0
-    obs["time"][(*at, 0)] = time_v1(state)
+    obs["time"][(*at, 0)] = time_v1(state, scales)
 
 
 def observation_v1(

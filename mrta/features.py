@@ -104,21 +104,28 @@ def horizon(state: Any) -> float:
 
 def fleet_scales(scenario: Any) -> tuple[float, float]:
     """(mean speed v, km/s; mean capacity C, units) of the fleet: public constants."""
-    return float(np.mean(scenario.robot_speed)), float(np.mean(scenario.robot_capacity))
+    speed, capacity = scenario.robot_speed, scenario.robot_capacity
+    return float(speed.sum()) / speed.size, float(capacity.sum()) / capacity.size
 
 
-def task_features_v1(state: Any, out: np.ndarray | None = None) -> np.ndarray:
+def scales_v1(state: Any) -> tuple[float, float, float]:
+    """(H s, v km/s, C units): :func:`horizon` and :func:`fleet_scales` of a state."""
+    return (horizon(state), *fleet_scales(state.scenario))
+
+
+def task_features_v1(
+    state: Any, out: np.ndarray | None = None, scales: tuple[float, float, float] | None = None
+) -> np.ndarray:
     """(N_T, 5) float32, scale-free: with H = :func:`horizon`, v, C = :func:`fleet_scales` and
     L = v H (km a robot of mean speed covers in the horizon):
 
     ``(x - x_depot) / L, (y - y_depot) / L, deadline / H, unreserved / C, release / H``
 
     (ratios clipped to [0, CLIP]). A task not released yet is all zeros (and masked:
-    :func:`task_mask_v1`). Written into ``out`` when given.
+    :func:`task_mask_v1`). Written into ``out`` when given; ``scales``: :func:`scales_v1`.
     """
     scenario = state.scenario
-    h = horizon(state)
-    speed, capacity = fleet_scales(scenario)
+    h, speed, capacity = scales or scales_v1(state)
     length = speed * h
     if out is None:
         out = np.empty((state.n_tasks, TASK_FEATURES_V1), dtype=np.float32)
@@ -132,7 +139,9 @@ def task_features_v1(state: Any, out: np.ndarray | None = None) -> np.ndarray:
     return out
 
 
-def robot_features_v1(state: Any, out: np.ndarray | None = None) -> np.ndarray:
+def robot_features_v1(
+    state: Any, out: np.ndarray | None = None, scales: tuple[float, float, float] | None = None
+) -> np.ndarray:
     """(N_R, 8) float32, scale-free (H, L, v, C as :func:`task_features_v1`):
 
     ``(x - x_depot) / L, (y - y_depot) / L`` of the destination, ``min(range, v_r H) / L``
@@ -142,8 +151,7 @@ def robot_features_v1(state: Any, out: np.ndarray | None = None) -> np.ndarray:
     retired or failed is all zeros (and masked: :func:`robot_mask_v1`).
     """
     scenario = state.scenario
-    h = horizon(state)
-    speed, capacity = fleet_scales(scenario)
+    h, speed, capacity = scales or scales_v1(state)
     length = speed * h
     robot_speed = scenario.robot_speed
     if out is None:
@@ -187,6 +195,6 @@ def robot_mask_v1(state: Any) -> np.ndarray:
     return active
 
 
-def time_v1(state: Any) -> float:
+def time_v1(state: Any, scales: tuple[float, float, float] | None = None) -> float:
     """The current time / H (:func:`horizon`)."""
-    return float(state.time) / horizon(state)
+    return float(state.time) / (scales[0] if scales else horizon(state))

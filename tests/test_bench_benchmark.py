@@ -252,8 +252,10 @@ def test_requested_unbuildable_allocator_is_an_error(with_unbuildable, tmp_path,
 
 def test_default_allocators_are_every_installed_incentive_and_policy():
     reg = plugins.registry()
-    names = set(reg.entries["incentive"]) | set(reg.entries["policy"])
+    entries = {**reg.entries["incentive"], **reg.entries["policy"]}
+    names = {n for n, e in entries.items() if getattr(e.factory, "benchmark", True)}
     assert set(bench_module.installed_allocators()) == names
+    assert {"routes", "rollout"} <= set(entries) - names  # a replayer and a planner opt out
 
 
 def test_quick_and_option_parsing(monkeypatch, tmp_path):

@@ -283,12 +283,6 @@ def _waiting_state(seed):
     return None
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="State.copy(known_only=True) keeps the wake-up time of robots waiting at the depot, "
-    "which the simulator set to the next release or failure time: a copy's continuation then "
-    "depends on when that event comes (reported; remove this mark once State.copy resets it)",
-)
 def test_a_continuation_does_not_depend_on_when_the_next_release_comes():
     differ = 0
     for seed in range(12):
@@ -351,3 +345,19 @@ def test_the_benchmark_script_prints_its_table(tmp_path, capsys):
     assert float(written["rollout_pct"]) >= float(written["base_pct"])
     with pytest.raises(SystemExit):
         bench.main(["--sizes", "10/0"])
+
+
+class _Broken(Policy):
+    """A base that sends every robot to task 1, feasible or not."""
+
+    def decide(self, state, robot):
+        return 1
+
+
+def test_a_broken_base_is_named_in_the_error():
+    scenario = generate_scenario(10, 2, seed=0)
+    allocator = Allocator("rollout", base="feasrnd")
+    assert isinstance(allocator.policy, RolloutPolicy)
+    allocator.policy.base = Allocator(policy=_Broken(), check=False)
+    with pytest.raises(plugins.PluginError, match=r"base 'feasrnd' in a continuation: ValueError"):
+        allocator.run(scenario)

@@ -3,6 +3,9 @@
     mrta train bigcam --tasks 50 --robots 6 --steps 20000 --seed 0 --out runs/bigcam
     mrta train --resume runs/bigcam --steps 40000
     mrta run --allocator bigcam --checkpoint runs/bigcam/model.pt
+    mrta train capam --mix all --init-from-expert --out training/capam   # sizes and variants
+
+The long runs and their exact commands: training/README.md.
 
 ``NAME`` is any installed learned model (``mrta plugins`` lists them under ``learned``): the
 built-in ``capam`` and ``bigcam``, or a third party's (docs/learned.md, "Adding a learned
@@ -27,7 +30,13 @@ from mrta.commands._options import (
     positive_int,
     probability,
 )
+from mrta.features import OBSERVATIONS
 from mrta.rl.learned import learned_model, learned_names
+
+#: Kept in step with mrta.rl: these are imported here without torch (``mrta train --help``).
+PRESETS = ("sizes", "variants", "all")
+VECS = ("batched", "dummy", "subproc")
+PRECISIONS = ("fp32", "bf16")
 
 #: The network flags of ``mrta train`` and their ``arch`` keys (a model's defaults otherwise).
 ARCH_FLAGS = ("hidden", "layers", "powers", "hops", "heads")
@@ -58,9 +67,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "train",
         help="train a learned allocator (capam, bigcam, ...) with PPO",
         description="Train a learned allocator with PPO (stable-baselines3) on generated "
-        "scenarios. Writes OUT/config.json, OUT/curve.csv, OUT/checkpoints/step-N.pt "
-        "(resumable) and OUT/model.pt. Ctrl-C saves a checkpoint; --resume OUT continues "
-        "exactly.",
+        "scenarios. Writes OUT/config.json, OUT/curve.csv, OUT/state.pt (resumable, replaced "
+        "at every save), OUT/model.pt and OUT/checkpoints/step-N.pt (the model at the paper's "
+        "milestones): a folder meant for git. Ctrl-C saves; --resume OUT continues exactly.",
     )
     p.add_argument(
         "model",
@@ -82,13 +91,49 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--steps", type=positive_int, default=None, help="total env steps (default 5000000)"
     )
     add_generator_options(p)
+    m = p.add_argument_group("what the model sees and plays (docs/env.md)")
+    m.add_argument(
+        "--mix",
+        default=None,
+        metavar="NAME|FILE",
+        help="train on a mixture of sizes and variants instead of --tasks/--robots and the "
+        f"generator options: {', '.join(PRESETS)} (sizes 50/6 ... 250/60 and the variant "
+        "suites; docs/training.md), or a JSON file of a ScenarioMix",
+    )
+    m.add_argument(
+        "--curriculum-steps",
+        type=nonnegative_int,
+        default=0,
+        metavar="N",
+        help="with --mix: ramp the sizes in from the smallest over the first N steps (0: off)",
+    )
+    m.add_argument(
+        "--observation",
+        choices=OBSERVATIONS,
+        default=None,
+        help="v1: scale-free, variant-aware (default for capam and bigcam); v0: the paper's "
+        "features (what the shipped models read)",
+    )
     g = p.add_argument_group("PPO (defaults: the paper's settings)")
     g.add_argument("--n-envs", type=positive_int, default=1, help="vectorised envs (default 1)")
     g.add_argument(
         "--vec",
-        choices=("dummy", "subproc"),
-        default="dummy",
-        help="envs in this process (dummy, default) or in subprocesses",
+        choices=VECS,
+        default="batched",
+        help="batched: every env in one VecEnv, observations written in place (default); "
+        "dummy / subproc: SB3's VecEnvs of the one-episode TrainingEnv",
+    )
+    g.add_argument(
+        "--precision",
+        choices=PRECISIONS,
+        default="fp32",
+        help="bf16: the networks' matrix products in bfloat16 (CPU autocast; fast on CPUs "
+        "with AMX or AVX-512 BF16); fp32 (default)",
+    )
+    g.add_argument(
+        "--no-compact",
+        action="store_true",
+        help="compute the networks on the padded batch (default: on the live tasks only)",
     )
     g.add_argument(
         "--n-steps",
@@ -159,7 +204,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--checkpoint-every",
         type=nonnegative_int,
         default=0,
-        help="also checkpoint every N steps (0: only the milestones and the end)",
+        help="also replace OUT/state.pt every N steps (0: only the milestones, --save-minutes "
+        "and the end)",
+    )
+    c.add_argument(
+        "--save-minutes",
+        type=nonnegative_float,
+        default=10.0,
+        help="replace OUT/state.pt at least every N minutes of training (10; 0: off)",
     )
     c.add_argument(
         "--init-from-expert",
@@ -190,6 +242,18 @@ def _arch(args: argparse.Namespace, defaults: dict[str, Any]) -> dict[str, Any]:
     return arch
 
 
+def _mix(value: str | None) -> Any:
+    """``--mix``: a preset's name, or the content of a JSON file of a mix."""
+    if value is None or value in PRESETS:
+        return value
+    path = Path(value)
+    if not path.is_file():
+        raise ValueError(f"--mix: {value!r} is neither a preset ({', '.join(PRESETS)}) nor a file")
+    from mrta.files import read_json
+
+    return read_json(path)
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         from mrta.rl import train as training
@@ -208,6 +272,12 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"model: give a learned model ({names}) or --resume DIR")
         config = training.TrainConfig(
             model=args.model,
+            mix=_mix(args.mix),
+            curriculum_steps=args.curriculum_steps,
+            observation=args.observation,
+            precision=args.precision,
+            compact=not args.no_compact,
+            save_minutes=args.save_minutes,
             out=str(args.out or Path("runs") / args.model),
             tasks=args.tasks,
             robots=args.robots,

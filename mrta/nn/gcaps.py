@@ -70,10 +70,17 @@ class GCAPSLayer(nn.Module):
         self.linear = nn.Linear(powers * in_dim, (hops + 1) * out_dim)
 
     def forward(
-        self, h: torch.Tensor, adjacency: torch.Tensor, inv_degree: torch.Tensor, mask: torch.Tensor
+        self,
+        h: torch.Tensor,
+        adjacency: torch.Tensor,
+        inv_degree: torch.Tensor,
+        mask: torch.Tensor,
+        laplacian: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """(B, N, d_in) -> (B, N, d_out); ``adjacency`` (B, N, N) masked, ``inv_degree``
-        (B, N, 1) from :func:`inverse_degree`, ``mask`` (B, N) bool."""
+        (B, N, 1) from :func:`inverse_degree`, ``mask`` (B, N) bool. With ``laplacian``
+        (B, N, N), ``L = I - D^-1 A`` formed once, each hop is one fused ``Z_k + L out``
+        (the same function, rounded differently: the bf16 training path)."""
         moments = [h]
         for _ in range(self.powers - 1):
             moments.append(moments[-1] * h)
@@ -83,8 +90,11 @@ class GCAPSLayer(nn.Module):
         parts = z.unflatten(-1, (self.hops + 1, self.out_dim)).unbind(-2)
         out = parts[self.hops]
         for k in range(self.hops - 1, -1, -1):
-            # L out = out - D^-1 A out
-            out = parts[k] + out - inv_degree * torch.matmul(adjacency, out)
+            if laplacian is not None:
+                out = torch.baddbmm(parts[k], laplacian, out)
+            else:
+                # L out = out - D^-1 A out
+                out = parts[k] + out - inv_degree * torch.matmul(adjacency, out)
         return torch.tanh(out) * mask.unsqueeze(-1).to(out.dtype)
 
 
@@ -123,9 +133,17 @@ class GCAPSEncoder(nn.Module):
             features if graph_features is None else graph_features, mask
         )
         inv_degree = inverse_degree(adjacency)
+        laplacian = None
+        if torch.is_autocast_enabled(features.device.type):
+            # Under autocast (bf16 training) the Laplacian is formed once, in the autocast
+            # dtype: mixed float32 / bfloat16 operands would promote every activation back to
+            # float32 and cast it again at the next product, and each hop is one fused op.
+            dtype = torch.get_autocast_dtype(features.device.type)
+            eye = torch.eye(adjacency.shape[-1], dtype=adjacency.dtype, device=adjacency.device)
+            laplacian = ((eye - inv_degree * adjacency) * mask.unsqueeze(-1)).to(dtype)
         h = features * mask.unsqueeze(-1).to(features.dtype)
         for layer in self.layers:
-            h = layer(h, adjacency, inv_degree, mask)
+            h = layer(h, adjacency, inv_degree, mask, laplacian)
         return h
 
 

@@ -194,6 +194,12 @@ class State:
         if known_only and self._events:
             new._next_release = self._release_order.size
             new._next_failure = self._failure_order.size
+            # A waiting robot's wake time may be a future event's: in the copy it wakes when
+            # the state shows (what is known), a parked one now (it then retires).
+            waiting = new._waiting & ~new._parked & ~new._retired & ~new._failed
+            new._queue_time[waiting] = np.maximum(new._next_time[waiting], new.time)
+            parked = new._parked & ~new._retired & ~new._failed
+            new._queue_time[parked] = new.time
         return new
 
     # ---- derived, read-only ----------------------------------------------------------------

@@ -21,6 +21,10 @@ under its weights, through the same hungarian matcher): ``agreement`` counts an 
 one of the expert's optimal choices (robots alike make ties common, see
 :func:`expert_optimal`), ``agreement_exact`` the expert's own action, ``agreement_random`` the
 agreement of a uniformly random feasible task.
+
+States are stored at their own scenario's size (a mix of 50- and 250-task scenarios is not
+padded to 250 in memory) and padded per minibatch; the fit draws minibatches of similar sizes
+(shuffled, then sorted by size within blocks of 32 minibatches, in shuffled order).
 """
 
 from __future__ import annotations
@@ -44,35 +48,85 @@ from mrta.rl.learned import LearnedModel, learned_model
 WEIGHT_FLOOR = 1e-2
 
 
+def _trim(obs: dict[str, np.ndarray], n_tasks: int, n_robots: int) -> dict[str, np.ndarray]:
+    """One training observation cut to its scenario's size (no padding), copied."""
+    out = {}
+    for key, value in obs.items():
+        if key in ("task_features", "task_mask"):
+            value = value[:n_tasks]
+        elif key in ("robot_features", "robot_mask"):
+            value = value[:n_robots]
+        elif key == "bigraph_mask":
+            value = value[:n_robots, :n_tasks]
+        elif key == "action_mask":
+            value = value[: 1 + n_tasks]
+        out[key] = np.array(value)
+    return out
+
+
+def _pad_stack(arrays: list[np.ndarray]) -> np.ndarray:
+    """Stack arrays of one rank, zero-padded to the largest along every axis."""
+    if not arrays:
+        raise ValueError("no states to stack")
+    shape = tuple(max(a.shape[k] for a in arrays) for k in range(arrays[0].ndim))
+    out = np.zeros((len(arrays), *shape), dtype=arrays[0].dtype)
+    for j, a in enumerate(arrays):
+        out[(j, *(slice(0, n) for n in a.shape))] = a
+    return out
+
+
 @dataclass
 class ExpertData:
-    """Decision states of expert episodes (arrays stacked over states)."""
+    """Decision states of expert episodes, each at its own scenario's size.
 
-    observations: dict[str, np.ndarray]  # each (N, ...) as TrainingEnv returns them
-    actions: np.ndarray  # (N,) int: the expert's action
-    weights: np.ndarray  # (N, R, T) float32: the expert's weights
-    returns: np.ndarray  # (N,) float32: reward still to come in the episode
-    episode: np.ndarray  # (N,) int: episode index
-    matching: np.ndarray  # (N, R) int: the expert's matching (task column, -1 unmatched)
+    Attributes:
+        observations: per state, the training env's observation cut to its scenario's size.
+        actions: (N,) int: the expert's action.
+        weights: per state, (n_robots, n_tasks) float32: the expert's weights.
+        returns: (N,) float32: reward still to come in the episode.
+        episode: (N,) int: episode index.
+        matching: per state, (n_robots,) int: the expert's matching (task column, -1 none).
+    """
+
+    observations: list[dict[str, np.ndarray]]
+    actions: np.ndarray
+    weights: list[np.ndarray]
+    returns: np.ndarray
+    episode: np.ndarray
+    matching: list[np.ndarray]
 
     def __len__(self) -> int:
         return int(self.actions.size)
 
     def subset(self, index: np.ndarray) -> ExpertData:
         return ExpertData(
-            {k: v[index] for k, v in self.observations.items()},
+            [self.observations[k] for k in index],
             self.actions[index],
-            self.weights[index],
+            [self.weights[k] for k in index],
             self.returns[index],
             self.episode[index],
-            self.matching[index],
+            [self.matching[k] for k in index],
         )
 
+    def sizes(self) -> np.ndarray:
+        """(N,) the robot-task pairs of every state (its cost in a network)."""
+        return np.array([w.size for w in self.weights], dtype=np.int64)
+
+    def stacked(self, index: np.ndarray | slice | None = None) -> dict[str, np.ndarray]:
+        """The observations of ``index`` stacked, padded to the largest of them."""
+        rows = range(len(self))[index if index is not None else slice(None)]
+        if isinstance(rows, range):
+            picked = [self.observations[k] for k in rows]
+        else:
+            picked = [self.observations[int(k)] for k in np.asarray(index)]
+        return {key: _pad_stack([o[key] for o in picked]) for key in picked[0]}
+
     def inputs(self, index: np.ndarray | slice | None = None) -> ModelInputs:
-        index = slice(None) if index is None else index
-        return from_observation(
-            {k: torch.from_numpy(np.asarray(v[index])) for k, v in self.observations.items()}
-        )
+        return from_observation({k: torch.from_numpy(v) for k, v in self.stacked(index).items()})
+
+    def weight_batch(self, index: np.ndarray) -> np.ndarray:
+        """(B, R, T) float32: the expert's weights of ``index``, zero-padded as :meth:`inputs`."""
+        return _pad_stack([self.weights[int(k)] for k in index])
 
 
 @dataclass
@@ -101,8 +155,8 @@ class ExpertBatch:
 
     @property
     def weights(self) -> torch.Tensor:
-        """(B, R, T) float32: the expert's weights."""
-        return torch.from_numpy(self.data.weights[self.index])
+        """(B, R, T) float32: the expert's weights (padded as ``inputs``)."""
+        return torch.from_numpy(self.data.weight_batch(self.index))
 
     @property
     def returns(self) -> torch.Tensor:
@@ -126,17 +180,28 @@ def collect_expert_states(
     episodes: int = 100,
     seed: int = 0,
     generator: dict[str, Any] | None = None,
+    *,
+    observation: str = "v0",
+    mix: Any = None,
 ) -> ExpertData:
-    """Play ``episodes`` BiG-MRTA episodes on generated scenarios (seeded) and record them."""
+    """Play ``episodes`` BiG-MRTA episodes on generated scenarios (seeded) and record them.
+
+    ``observation``: the training observation recorded (docs/env.md); ``mix``: draw the
+    scenarios from this :class:`mrta.rl.mix.ScenarioMix` instead of the size and generator.
+    """
     if episodes < 2:
         raise ValueError(f"episodes: {episodes} must be >= 2 (one is held out)")
-    env = TrainingEnv(n_tasks, n_robots, action="task", generator=generator)
+    env = TrainingEnv(
+        n_tasks, n_robots, action="task", generator=generator, observation=observation, mix=mix
+    )
     expert = Allocator("bigmrta", check=False)
     expert_matcher = expert.matcher
     if expert_matcher is None:
         raise ValueError("expert: Allocator('bigmrta') has no matcher")
     obs_list: list[dict[str, np.ndarray]] = []
-    actions, weights, returns, episode, matching = [], [], [], [], []
+    actions, returns, episode = [], [], []
+    weights: list[np.ndarray] = []
+    matching: list[np.ndarray] = []
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
         rewards: list[float] = []
@@ -145,22 +210,21 @@ def collect_expert_states(
             state = env.state
             w = expert.weights(state)
             action = expert.decide(state, state.robot)
-            obs_list.append(obs)
+            obs_list.append(_trim(obs, state.n_tasks, state.n_robots))
             actions.append(action)
             weights.append(w.astype(np.float32))
-            matching.append(expert_matcher.match(w))
+            matching.append(np.asarray(expert_matcher.match(w), dtype=np.int64))
             episode.append(ep)
             obs, reward, terminated, _, _ = env.step(action)
             rewards.append(reward)
         returns.extend(np.cumsum(rewards[::-1])[::-1].tolist())
-    stacked = {k: np.stack([o[k] for o in obs_list]) for k in obs_list[0]}
     return ExpertData(
-        stacked,
+        obs_list,
         np.asarray(actions, np.int64),
-        np.stack(weights),
+        weights,
         np.asarray(returns, np.float32),
         np.asarray(episode, np.int64),
-        np.stack(matching).astype(np.int64),
+        matching,
     )
 
 
@@ -177,7 +241,7 @@ def matching_hinge(
     total = weights.new_zeros(())
     w_np = weights.detach().double().numpy()
     for j, k in enumerate(index):
-        robot = int(data.observations["robot"][k])
+        robot = int(data.observations[k]["robot"])
         expert = data.matching[k]
         augmented = w_np[j].copy()
         edges = augmented[robot] > 0
@@ -238,8 +302,8 @@ def expert_optimal(data: ExpertData, index: int, matcher: Any) -> np.ndarray:
     heavy as the unconstrained best matching (relative tolerance 1e-9).
     """
     w = data.weights[index].astype(np.float64)
-    robot = int(data.observations["robot"][index])
-    mask = data.observations["action_mask"][index].astype(bool)
+    robot = int(data.observations[index]["robot"])
+    mask = data.observations[index]["action_mask"].astype(bool)
     best = _matching_value(matcher, w)
     out = np.zeros(mask.size, dtype=bool)
     for action in np.flatnonzero(mask):
@@ -265,13 +329,29 @@ def agreement(actions: np.ndarray, data: ExpertData) -> dict[str, float]:
     for k in range(len(data)):
         optimal = expert_optimal(data, k, matcher)
         hit[k] = optimal[actions[k]]
-        feasible = data.observations["action_mask"][k, 1:].astype(bool)
+        feasible = data.observations[k]["action_mask"][1:].astype(bool)
         chance[k] = optimal[1:][feasible].mean() if feasible.any() else optimal[0]
     return {
         "agreement": float(hit.mean()),
         "exact": float((actions == data.actions).mean()),
         "random": float(chance.mean()),
     }
+
+
+def _size_batches(
+    rng: np.random.Generator, index: np.ndarray, sizes: np.ndarray, batch_size: int
+) -> list[np.ndarray]:
+    """Minibatches of ``index`` in random order, each of states of similar sizes: shuffled,
+    sorted by size within blocks of 32 minibatches, cut, and the minibatches shuffled. With a
+    single size it is a plain shuffled split."""
+    order = rng.permutation(index)
+    if np.unique(sizes[index]).size > 1:
+        block = 32 * batch_size
+        parts = [order[s : s + block] for s in range(0, order.size, block)]
+        order = np.concatenate([p[np.argsort(sizes[p], kind="stable")] for p in parts])
+        batches = [order[s : s + batch_size] for s in range(0, order.size, batch_size)]
+        return [batches[k] for k in rng.permutation(len(batches))]
+    return [order[s : s + batch_size] for s in range(0, order.size, batch_size)]
 
 
 def warm_start(
@@ -320,12 +400,11 @@ def warm_start(
     matcher = plugins.create("matcher", "hungarian")
     rng = np.random.default_rng(seed)
     losses = []
+    sizes = data.sizes()
     for epoch in range(epochs):
         net.train()
-        order = rng.permutation(fit_index)
         total, count = 0.0, 0
-        for s in range(0, order.size, batch_size):
-            index = order[s : s + batch_size]
+        for index in _size_batches(rng, fit_index, sizes, batch_size):
             batch = ExpertBatch(data.inputs(index), data, index, matcher, std_target, hinge)
             imitation, values = learned.imitation(net, batch)
             value = ((values - batch.returns) ** 2).mean()

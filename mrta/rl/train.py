@@ -399,6 +399,8 @@ class TrainResult:
 def make_vec_env(config: TrainConfig) -> VecEnv:
     """The ``n_envs`` training envs: :class:`~mrta.rl.vecenv.BatchedEnv` (``vec="batched"``),
     or SB3's DummyVecEnv / SubprocVecEnv of :class:`~mrta.rl.envs.TrainingEnv`."""
+    if config.observation is None:
+        config.resolve()
     action = config.learned().action
     observation = config.observation or "v1"
     mix = config.scenario_mix()
@@ -467,6 +469,8 @@ def _stack_observations(
 
 def build_model(config: TrainConfig, env: VecEnv) -> MicroBatchPPO:
     """The PPO model of ``config`` on ``env`` (seeded with ``config.seed``)."""
+    if config.observation is None:
+        config.resolve()
     learned = config.learned()
     policy_kwargs: dict[str, Any] = {"arch": dict(config.arch)}
     if issubclass(learned.policy, NetworkPolicy):
@@ -1169,10 +1173,8 @@ def _warm_start(
     from mrta.rl.expert import collect_expert_states, warm_start
 
     t0 = time.perf_counter()
-    log(
-        f"warm start: playing {config.expert_episodes} BiG-MRTA episodes of "
-        f"{config.tasks} tasks / {config.robots} robots"
-    )
+    what = "the mix" if config.mix is not None else f"{config.tasks} tasks / {config.robots} robots"
+    log(f"warm start: playing {config.expert_episodes} BiG-MRTA episodes of {what}")
     # Scenario seeds apart from the PPO envs' (which draw from seed + env index).
     data = collect_expert_states(
         config.tasks,
@@ -1180,6 +1182,8 @@ def _warm_start(
         config.expert_episodes,
         seed=1_000_003 * (config.seed + 1),
         generator=config.generator,
+        observation=config.observation or "v1",
+        mix=config.scenario_mix(),
     )
     log(f"warm start: {len(data)} decision states in {time.perf_counter() - t0:.1f} s; fitting")
     report = warm_start(

@@ -52,6 +52,7 @@ truncated ``horizon`` (continuations are then scored by the tasks completed or f
 by then, and the incumbent is not used) or on variant scenarios: the copy knows no future
 release or failure, so a continuation is a prediction; the incumbent is dropped as soon as the
 real state departs from it (robot, time and ``state.version`` are checked at every decision).
+(One leak remains in the copy: docs/optimality.md, "The rollout planner".)
 
 Speed: a continuation calls the Problem's ``decisions()`` generator, ``step`` and the base's
 ``decide`` directly (no ``run_episode``, no per-decision checks of the base's output: the
@@ -166,6 +167,7 @@ class RolloutPolicy(Policy[TransportState]):
     name = "rollout"
     label = "Rollout"
     problems = ("collective-transport",)
+    benchmark = False  # a yardstick, slow on large sizes: not in the default `mrta benchmark` set
 
     def __init__(
         self,
@@ -224,9 +226,21 @@ class RolloutPolicy(Policy[TransportState]):
             self._problem = plugins.create("problem", name)
 
     def decide(self, state: TransportState, robot: int) -> int:
-        """The candidate whose continuation completes most tasks (see the module docstring)."""
+        """The candidate whose continuation completes most tasks (see the module docstring).
+
+        An exception in the base (or an action of the base that the rules refuse) is raised
+        again as a RuntimeError naming the base, chained to the original.
+        """
         if not state.feasible[robot].any():
             return DEPOT
+        try:
+            return self._decide(state, robot)
+        except Exception as exc:
+            raise RuntimeError(
+                f"base {self.base_name!r} in a continuation: {type(exc).__name__}: {exc}"
+            ) from exc
+
+    def _decide(self, state: TransportState, robot: int) -> int:
         incumbent = None if self.horizon is not None else self._follow(state, robot)
         own, candidates = self.candidates(state, robot)
         best = incumbent
@@ -244,7 +258,10 @@ class RolloutPolicy(Policy[TransportState]):
         assert best is not None  # the first job is never pruned without an incumbent
         if self.horizon is None:
             self._plan, self._pos, self._plan_score = best.plan, best.start, best.score
-            self._plan_state = weakref.ref(state)
+            try:
+                self._plan_state = weakref.ref(state)
+            except TypeError:  # a state that cannot be weakly referenced: no incumbent
+                self._plan = self._plan_state = None
         return best.action
 
     # ---- candidates and continuations ---------------------------------------------------------
