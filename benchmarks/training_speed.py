@@ -1,0 +1,215 @@
+"""PPO training throughput: today's code and the new code side by side, env steps per second.
+
+    .venv/bin/python benchmarks/training_speed.py                       # CapAM, BiG-CAM; 50/6, 250/60
+    .venv/bin/python benchmarks/training_speed.py --models capam --sizes 50/6 --rollout 1024
+
+End to end: every measurement is a fresh ``mrta train`` run (``mrta.rl.train.train``) in its own
+process, of ``--rollouts`` rollouts of ``--rollout`` env steps, each followed by its PPO update
+(``--epochs`` epochs of minibatches of ``--batch-size``, micro-batches of ``--micro-batch``);
+the first rollout and update are a warm-up and are not counted. Reported: env steps per second
+while collecting, seconds per update, and overall steps per second (collection and update of
+the counted rollouts, what a long run sustains), all read off the run's own ``curve.csv``.
+
+"old" is the code of git commit ``--old-ref`` (the commit before issue #14's work, default),
+exported with ``git archive`` into a temporary folder and run from there (its own ``mrta`` and
+``mrta_plugins`` first on ``PYTHONPATH``): its training env (``DummyVecEnv`` of
+``TrainingEnv``, the v0 observation, the padded network in float32). "new" is this checkout's
+code with ``--vec batched``, the v1 observation, the compacted network, in each ``--precision``.
+Both run the same sizes, envs, rollout, minibatch, epochs and threads, one after the other in
+the same run, on the same machine. The machine may be shared: the numbers are noisy (compare
+old and new within one run, not across runs). Untrained networks (the speed does not depend on
+the weights). Nothing is asserted; docs/training.md holds the measured table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+#: The last commit before issue #14 (batched envs, observation v1, tracked runs).
+OLD_REF = "9685578"
+
+
+def measure(spec: dict[str, Any]) -> dict[str, Any]:
+    """One training run as ``spec`` says (in this process, with whatever mrta it imports)."""
+    import torch
+
+    from mrta.rl import train as training
+
+    out = Path(tempfile.mkdtemp(prefix="mrta-speed-"))
+    try:
+        known = {f.name for f in fields(training.TrainConfig)}
+        options = {
+            "model": spec["model"],
+            "out": str(out),
+            "tasks": spec["tasks"],
+            "robots": spec["robots"],
+            "steps": spec["rollout"] * spec["rollouts"],
+            "n_envs": spec["n_envs"],
+            "n_steps": spec["rollout"],
+            "batch_size": spec["batch_size"],
+            "micro_batch": spec["micro_batch"],
+            "epochs": spec["epochs"],
+            "threads": spec["threads"],
+            "seed": 0,
+            "milestones": (),
+            "arch": dict(spec.get("arch") or {}),
+            **{k: v for k, v in spec.get("new", {}).items() if k in known},
+        }
+        if spec.get("new") and not set(spec["new"]) <= known:
+            raise SystemExit(f"this code has no option {sorted(set(spec['new']) - known)}")
+        config = training.TrainConfig(**options)
+        torch.manual_seed(0)
+        training.train(config, progress=False, log=lambda s: None)
+        rows = training.read_curve(out / "curve.csv")
+        counted = rows[1:] if len(rows) > 1 else rows
+        last = rows[0]["timesteps"] if len(rows) > 1 else 0
+        steps = collect = update = 0.0
+        for row in counted:
+            n = row["timesteps"] - last
+            last = row["timesteps"]
+            steps += n
+            collect += n / float(row["steps_per_s"])
+            update += float(row["update_s"])
+        return {
+            "collect": steps / collect,
+            "update_s": update / len(counted),
+            "overall": steps / (collect + update),
+        }
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def export_old(ref: str, into: Path) -> Path:
+    """``git archive REF`` of this repository into ``into``; returns the tree (with the
+    ``mrta_plugins`` name the installed entry points import)."""
+    tree = into / "old"
+    tree.mkdir(parents=True)
+    archive = subprocess.run(
+        ["git", "-C", str(ROOT), "archive", "--format=tar", ref],
+        check=True,
+        capture_output=True,
+    ).stdout
+    subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
+    (tree / "mrta_plugins").symlink_to(tree / "plugins", target_is_directory=True)
+    return tree
+
+
+def run_worker(spec: dict[str, Any], tree: Path | None) -> dict[str, Any]:
+    """``measure(spec)`` in a fresh process, importing the code of ``tree`` (None: this one)."""
+    env = dict(os.environ)
+    if tree is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(tree), env.get("PYTHONPATH", "")]).rstrip(
+            os.pathsep
+        )
+    result = subprocess.run(
+        [sys.executable, str(Path(__file__).resolve()), "--worker", json.dumps(spec)],
+        env=env,
+        cwd=str(tree or ROOT),
+        capture_output=True,
+        text=True,
+    )
+    if result.returncode != 0:
+        raise RuntimeError(f"worker failed ({spec}):\n{result.stderr[-3000:]}")
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--models", nargs="+", default=["capam", "bigcam"])
+    p.add_argument(
+        "--sizes", nargs="+", default=["50/6", "250/60"], help="TASKS/ROBOTS (50/6 250/60)"
+    )
+    p.add_argument("--n-envs", type=int, default=16, help="envs (16)")
+    p.add_argument("--rollout", type=int, default=2048, help="env steps per rollout (2048)")
+    p.add_argument("--rollouts", type=int, default=2, help="rollouts, the first not counted (2)")
+    p.add_argument("--batch-size", type=int, default=512, help="PPO minibatch (512)")
+    p.add_argument("--micro-batch", type=int, default=128, help="states per backward (128)")
+    p.add_argument("--epochs", type=int, default=2, help="PPO epochs (2)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (1)")
+    p.add_argument("--hidden", type=int, default=128, help="embedding width (128)")
+    p.add_argument("--heads", type=int, default=8, help="attention heads (8)")
+    p.add_argument(
+        "--precision", nargs="+", default=["fp32", "bf16"], help="new code's (fp32 bf16)"
+    )
+    p.add_argument("--old-ref", default=OLD_REF, help=f"git commit of 'old' ({OLD_REF})")
+    p.add_argument("--no-old", action="store_true", help="measure the new code only")
+    p.add_argument("--json", type=Path, default=None, help="also write the rows here")
+    args = p.parse_args(argv)
+    if args.worker is not None:
+        print(json.dumps(measure(json.loads(args.worker))))
+        return 0
+    sizes = []
+    for text in args.sizes:
+        t, _, r = text.partition("/")
+        if not (t.isdigit() and r.isdigit() and int(t) > 0 and int(r) > 0):
+            p.error(f"--sizes: {text!r} must be TASKS/ROBOTS, e.g. 50/6")
+        sizes.append((int(t), int(r)))
+    if args.rollouts < 1 or args.rollout < 2:
+        p.error("--rollouts must be >= 1 and --rollout >= 2")
+    import torch
+
+    print(
+        f"PPO env steps/s, end to end; torch {torch.__version__}, {args.threads} thread(s), "
+        f"{os.cpu_count()} CPUs; {args.n_envs} envs, rollout {args.rollout} "
+        f"(x{args.rollouts}, the first not counted), minibatch {args.batch_size}, micro-batch "
+        f"{args.micro_batch}, {args.epochs} epochs, h={args.hidden}"
+    )
+    header = (
+        f"| model | size | code | collect steps/s | update s | overall steps/s | vs old |\n"
+        f"|---|---|---|---|---|---|---|"
+    )
+    print(header, flush=True)
+    rows: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="mrta-old-") as tmp:
+        tree = None if args.no_old else export_old(args.old_ref, Path(tmp))
+        for model in args.models:
+            for tasks, robots in sizes:
+                base = {
+                    "model": model,
+                    "tasks": tasks,
+                    "robots": robots,
+                    "n_envs": args.n_envs,
+                    "rollout": args.rollout,
+                    "rollouts": args.rollouts,
+                    "batch_size": args.batch_size,
+                    "micro_batch": args.micro_batch,
+                    "epochs": args.epochs,
+                    "threads": args.threads,
+                    "arch": {"hidden": args.hidden, "heads": args.heads},
+                }
+                runs: list[tuple[str, dict[str, Any], Path | None]] = []
+                if tree is not None:
+                    runs.append((f"old ({args.old_ref})", {**base, "new": {}}, tree))
+                for precision in args.precision:
+                    new = {"vec": "batched", "observation": "v1", "precision": precision}
+                    runs.append((f"new, {precision}", {**base, "new": new}, None))
+                old_overall = None
+                for label, spec, where in runs:
+                    r = run_worker(spec, where)
+                    if where is not None:
+                        old_overall = r["overall"]
+                    ratio = f"{r['overall'] / old_overall:.1f}x" if old_overall else ""
+                    rows.append({"model": model, "size": f"{tasks}/{robots}", "code": label, **r})
+                    print(
+                        f"| {model} | {tasks}/{robots} | {label} | {r['collect']:.0f} | "
+                        f"{r['update_s']:.2f} | {r['overall']:.0f} | {ratio} |",
+                        flush=True,
+                    )
+    if args.json is not None:
+        args.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
