@@ -1,6 +1,6 @@
 """PPO training throughput: today's code and the new code side by side, env steps per second.
 
-    .venv/bin/python benchmarks/training_speed.py                       # CapAM, BiG-CAM; 50/6, 250/60
+    .venv/bin/python benchmarks/training_speed.py             # CapAM, BiG-CAM at 50/6 and 250/60
     .venv/bin/python benchmarks/training_speed.py --models capam --sizes 50/6 --rollout 1024
 
 End to end: every measurement is a fresh ``mrta train`` run (``mrta.rl.train.train``) in its own
@@ -166,8 +166,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.micro_batch}, {args.epochs} epochs, h={args.hidden}"
     )
     header = (
-        f"| model | size | code | collect steps/s | update s | overall steps/s | vs old |\n"
-        f"|---|---|---|---|---|---|---|"
+        "| model | size | code | collect steps/s | update s | overall steps/s | vs old |\n"
+        "|---|---|---|---|---|---|---|"
     )
     print(header, flush=True)
     rows: list[dict[str, Any]] = []

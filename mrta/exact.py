@@ -33,7 +33,9 @@ the future, and the bound and the table would need the event state).
 
 from __future__ import annotations
 
+import bisect
 import heapq
+import itertools
 import math
 import time as _time
 from collections.abc import Sequence
@@ -61,6 +63,11 @@ MEMO_LIMIT = 400_000
 #: Relative tolerance of the bound's time and range comparisons: float sums may break the
 #: triangle inequality by a few units in the last place, and the bound must stay valid.
 _RELATIVE_TOLERANCE = 1e-9
+#: Tasks only the robots' carried units can still reach whose forcing the bound enumerates
+#: (2^k cases); any more are relaxed (counted as completable, forcing nothing).
+_MAX_LOOSE = 4
+#: Detour levels per carrying robot in the whole-trip test (cases grow as their product).
+_MAX_LEVELS = 2
 
 Choice = tuple[int, int]  # (robot, action) of a decision with a choice
 
@@ -233,88 +240,442 @@ class _Bound:
         rate = np.where(self.round_ok, 2.0 * self.out / self.capacity[:, None], np.inf)
         best_rate = rate.min(axis=0)
         self.rate = np.where(np.isfinite(best_rate), best_rate, 0.0)  # s per unit
+        self.slack = -math.inf  # see __call__
+        # The same tables as Python lists, what __call__ reads.
+        self.tau_list = self.tau.tolist()
+        self.deadline_list = self.deadline.tolist()
+        self.cap_list = self.capacity.tolist()
+        self.travel_list = self.travel.tolist()
+        self.out_list = self.out.tolist()
+        self.cycle_list = self.cycle.tolist()
+        self.round_list = self.round_ok.tolist()
+        self.trip_list = self.trip.tolist()
+        self.rate_list = self.rate.tolist()
 
-    def __call__(self, state: State, floor: int = -1) -> int:
-        unreserved = state.task_unreserved
-        open_ = unreserved > 0
-        reserved = int(self.n_tasks - np.count_nonzero(open_))
-        active = np.flatnonzero(~state.robot_retired)
-        if reserved == self.n_tasks or active.size == 0:
+    def __call__(self, state: State, floor: int = -1, *, slack: bool = False) -> int:
+        """The bound of ``state`` (see the class). With ``slack``, ``self.slack`` is left set
+        to how much time the whole-trip test has to spare for every candidate (s; -inf when
+        the bound is decided before that test, or when it fails): how comfortable the state
+        is, which the search uses to order branches."""
+        # Plain Python over short lists: at these sizes (N_R N_T <= 48 pairs) it is several
+        # times faster than numpy's per-call overhead.
+        self.slack = -math.inf
+        unreserved = state.task_unreserved.tolist()
+        n_t = self.n_tasks
+        open_tasks = [i for i in range(n_t) if unreserved[i] > 0]
+        reserved = n_t - len(open_tasks)
+        retired = state.robot_retired.tolist()
+        active = [r for r in range(len(retired)) if not retired[r]]
+        if not open_tasks or not active:
             return reserved
-        node = state.robot_node[active]
-        t = state.robot_next_time[active][:, None]
-        payload = state.robot_payload[active].astype(np.float64)[:, None]
-        cap = self.capacity[active][:, None]
-        tau = self.tau
-        travel = self.travel[active, node]  # (A, N+1) from each robot's destination, s
-        cycle = self.cycle[active]
-        out = self.out[active]
-        round_ok = self.round_ok[active]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            # 1. Per task: the units each robot alone can still bring by the deadline.
-            #    A first visit with no depot visit before it: no earlier than the direct trip,
-            #    with the payload the robot has, the way there and home within its range; each
-            #    later visit needs a reload in between.
-            direct = t + travel[:, 1:]
-            direct_ok = (
-                (payload > 0)
-                & (direct <= tau)
-                & (self.trip[node] <= state.robot_range[active][:, None] + self.eps_r)
+        floor = max(floor, reserved)
+        nodes = state.robot_node.tolist()
+        times = state.robot_next_time.tolist()
+        ranges = state.robot_range.tolist()
+        payloads = state.robot_payload.tolist()
+        tau = self.tau_list
+        eps_r = self.eps_r
+        # Per active robot: (arrival time, payload, range, capacity, at the depot, travel
+        # times from its destination, depot -> task times, reload cycles, round trips ok,
+        # trip lengths from its destination).
+        robots: list[_Robot] = []
+        for r in active:
+            p = nodes[r]
+            robots.append(
+                (
+                    times[r],
+                    float(payloads[r]),
+                    ranges[r],
+                    self.cap_list[r],
+                    p == DEPOT,
+                    self.travel_list[r][p],
+                    self.out_list[r],
+                    self.cycle_list[r],
+                    self.round_list[r],
+                    self.trip_list[p],
+                )
             )
-            more = np.where(direct_ok, np.floor((tau - direct) / cycle), 0.0)
-            units_direct = np.where(direct_ok, payload + cap * np.minimum(more, 1e6), 0.0)
-            #    A first visit after a depot visit: no earlier than via the depot, full load.
-            via = t + travel[:, :1] + out
-            via_ok = round_ok & (via <= tau)
-            visits = np.where(via_ok, np.floor((tau - via) / cycle) + 1.0, 0.0)
-            units_via = cap * np.minimum(visits, 1e6)
-        reach = np.maximum(units_direct, units_via).sum(axis=0)
-        candidate = open_ & (reach >= unreserved)
-        bound = reserved + int(np.count_nonzero(candidate))
-        if bound <= max(floor, reserved):
+        # 1. Per task: the units each robot alone can still bring by the deadline.
+        candidates = []
+        direct_ok: set[tuple[int, int]] = set()  # (robot, task): a direct trip is in reach
+        for i in open_tasks:
+            deadline = tau[i]
+            reach = 0.0
+            for k, (t, payload, rng, cap, _, travel, out, cycle, round_ok, trip) in enumerate(
+                robots
+            ):
+                units = 0.0
+                direct = t + travel[i + 1]
+                if payload > 0 and direct <= deadline and trip[i] <= rng + eps_r:
+                    direct_ok.add((k, i))
+                    units = payload + cap * _visits(deadline - direct, cycle[i])
+                if round_ok[i]:
+                    via = t + travel[0] + out[i]
+                    if via <= deadline:
+                        units = max(units, cap * (1.0 + _visits(deadline - via, cycle[i])))
+                reach += units
+            if reach >= unreserved[i]:
+                candidates.append(i)
+        bound = reserved + len(candidates)
+        if bound <= floor:
             return bound
-        cands = np.flatnonzero(candidate)
-        cands = cands[np.argsort(self.deadline[cands], kind="stable")]  # deadline order
-        need = unreserved[cands].astype(np.float64)
-        taus = tau[cands]  # (K,) sorted
-        at_depot = (node == DEPOT)[:, None]
-        start = np.where(at_depot, t, t + travel[:, :1])  # first trip from the depot, (A, 1)
-        out_k = out[:, cands]  # (A, K)
-        from_depot = round_ok[:, cands] & (start + out_k <= taus[None, :])
+        candidates.sort(key=self.deadline_list.__getitem__)
+        taus = [tau[i] for i in candidates]
+        needs = [float(unreserved[i]) for i in candidates]
+        starts = [t if at_depot else t + travel[0] for t, _, _, _, at_depot, travel, *_ in robots]
         # 2. Units: what the robots carry now plus a full load per trip from the depot that can
         #    still reach a candidate task by the last deadline.
-        last = float(taus[-1])
-        nearest = np.where(from_depot, out_k, np.inf).min(axis=1)  # (A,)
-        first = np.where(at_depot[:, 0], t[:, 0] + 2.0 * nearest, start[:, 0])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            trips = np.floor((last - first - nearest) / (2.0 * nearest)) + 1.0
-        trips = np.where(np.isfinite(nearest) & (first + nearest <= last), trips, 0.0)
-        total = float((payload[:, 0] + cap[:, 0] * np.minimum(trips, 1e6)).sum())
-        fits = int(np.searchsorted(np.cumsum(np.sort(need)), total * (1.0 + 1e-12), "right"))
+        last = taus[-1]
+        total = 0.0
+        for k, (t, payload, _, cap, at_depot, _, out, _, round_ok, _) in enumerate(robots):
+            start = starts[k]
+            nearest = min(
+                (out[i] for i, d in zip(candidates, taus) if round_ok[i] and start + out[i] <= d),
+                default=math.inf,
+            )
+            total += payload
+            if nearest < math.inf:
+                first = t + 2.0 * nearest if at_depot else start
+                if first + nearest <= last:
+                    total += cap * (1.0 + _visits(last - first - nearest, 2.0 * nearest))
+        fits = 0
+        used = 0.0
+        limit = total * (1.0 + 1e-12)
+        for need in sorted(needs):
+            used += need
+            if used > limit:
+                break
+            fits += 1
         bound = reserved + fits
-        if bound <= max(floor, reserved):
+        if bound <= floor:
             return bound
-        # 3. Time, as a single machine: Moore-Hodgson's maximum on-time jobs (see upper_bound).
-        rate = self.rate[cands]  # (K,) s per unit
-        far = np.maximum.accumulate(np.where(from_depot, out_k, -np.inf), axis=1)  # (A, K)
-        spare = np.where(np.isfinite(far), taus[None, :] - start + far, 0.0)
-        carried = direct_ok[:, cands] & ~at_depot
-        free = np.where(carried, payload * rate[None, :], 0.0)
-        delay = travel[:, 1:][:, cands] + out_k - travel[:, :1]  # (A, K) s
-        gain = np.maximum.accumulate(np.where(carried, free - delay, 0.0), axis=1)
-        free = np.maximum.accumulate(free, axis=1)
-        budget = np.maximum(spare + np.maximum(gain, 0.0), free).sum(axis=0)  # (K,)
-        budget = budget[np.searchsorted(taus, taus, side="right") - 1]  # ties: the whole group
-        budget = budget * (1.0 + _RELATIVE_TOLERANCE) + self.eps_t
-        weights = (rate * need).tolist()
+        # Tasks no robot can reach from the depot in time: only carried units can serve them.
+        reachable = [
+            any(rob[8][i] and starts[k] + rob[6][i] <= d for k, rob in enumerate(robots))
+            for i, d in zip(candidates, taus)
+        ]
+        trips = None
+        if bound == reserved + len(candidates) and bound - 1 <= floor:
+            # 3. Only "every candidate completes" beats ``floor``: check it with whole trips.
+            trips = _Trips(self, robots, candidates, taus, needs, starts, reachable, direct_ok)
+            if not trips.all_fit(range(len(candidates))):
+                if bound - 2 > floor:
+                    return bound - 1
+                for drop in range(len(candidates)):  # every candidate but one?
+                    if trips.all_fit([m for m in range(len(candidates)) if m != drop]):
+                        return bound - 1
+                return bound - 2
+        # 4. Time, as a single machine: Moore-Hodgson's maximum on-time jobs.
+        bound = reserved + min(
+            fits, self._time(robots, candidates, taus, needs, starts, reachable, direct_ok)
+        )
+        if slack and bound > floor:
+            if trips is None:
+                trips = _Trips(self, robots, candidates, taus, needs, starts, reachable, direct_ok)
+            self.slack = trips.slack(range(len(candidates)))
+        return bound
+
+    def _time(
+        self,
+        robots: list[_Robot],
+        candidates: list[int],
+        taus: list[float],
+        needs: list[float],
+        starts: list[float],
+        reachable: list[bool],
+        direct_ok: set[tuple[int, int]],
+    ) -> int:
+        """Test 4 of :func:`upper_bound`: the most candidates that fit the robots' time.
+
+        A task no robot can reach from the depot in time gets only the units robots carry
+        now; when one robot alone can bring them, that robot must go there first (its return
+        to the depot is delayed, its carried units are used up): the cases of which such
+        tasks complete are enumerated (up to ``_MAX_LOOSE`` of them; any more are counted
+        as completable, forcing nothing).
+        """
+        carrying = [k for k, rob in enumerate(robots) if not rob[4] and rob[1] > 0]
+        loose = [m for m in range(len(candidates)) if not reachable[m]]
+        delays = {
+            (k, m): robots[k][5][i + 1] + robots[k][6][i] - robots[k][5][0]
+            for k in carrying
+            for m, i in enumerate(candidates)
+            if (k, i) in direct_ok
+        }
+        jobs = [m for m in range(len(candidates)) if reachable[m]]
+        fixed = loose[:_MAX_LOOSE]
+        relaxed = len(loose) - len(fixed)
+        best = 0
+        for mask in range((1 << len(fixed)) - 1, -1, -1):
+            taken = [m for j, m in enumerate(fixed) if mask >> j & 1]
+            if len(taken) + relaxed + len(jobs) <= best:
+                continue
+            late = [0.0] * len(robots)  # forced delay of each robot's return to the depot, s
+            spare = [rob[1] for rob in robots]  # carried units not used up by forced tasks
+            feasible = True
+            for m in taken:
+                servers = [k for k in carrying if (k, m) in delays]
+                if len(servers) == 1:
+                    k = servers[0]
+                    late[k] = max(late[k], delays[k, m])
+                    spare[k] -= needs[m]
+                    feasible = feasible and spare[k] >= 0
+            if feasible:
+                count = len(taken) + relaxed
+                count += self._machine(robots, candidates, taus, needs, starts, late, spare,
+                                       delays, jobs)
+                best = max(best, count)
+        return best
+
+    def _machine(
+        self,
+        robots: list[_Robot],
+        candidates: list[int],
+        taus: list[float],
+        needs: list[float],
+        starts: list[float],
+        late: list[float],
+        spare: list[float],
+        delays: dict[tuple[int, int], float],
+        jobs: list[int],
+    ) -> int:
+        """Moore-Hodgson on the tasks ``jobs`` (indices into ``candidates``, deadline order):
+        processing time u_i w_i, deadline the robots' pooled time budget B(tau_i)."""
+        if not jobs:
+            return 0
+        begin = [starts[k] + late[k] for k in range(len(robots))]  # first trip from the depot
+        rates = []
+        for m in jobs:
+            i, d = candidates[m], taus[m]
+            rate = math.inf
+            for k, rob in enumerate(robots):
+                if rob[8][i] and begin[k] + rob[6][i] <= d:
+                    rate = min(rate, 2.0 * rob[6][i] / rob[3])
+            rates.append(rate if rate < math.inf else 0.0)
+        budget = [0.0] * len(jobs)
+        for k, rob in enumerate(robots):
+            payload, at_depot, out, round_ok = spare[k], rob[4], rob[6], rob[8]
+            far = -math.inf
+            gain = -math.inf
+            free = 0.0
+            for n, m in enumerate(jobs):
+                i, d = candidates[m], taus[m]
+                if round_ok[i] and begin[k] + out[i] <= d and out[i] > far:
+                    far = out[i]
+                if not at_depot and (k, m) in delays:
+                    saved = payload * rates[n]
+                    free = max(free, saved)
+                    gain = max(gain, saved - max(0.0, delays[k, m] - late[k]))
+                room = max(0.0, d - begin[k] + far) if far > -math.inf else 0.0
+                budget[n] += max(room + max(0.0, gain), free)
+        for n in range(len(jobs) - 2, -1, -1):  # ties: the budget of the whole group
+            if taus[jobs[n]] == taus[jobs[n + 1]]:
+                budget[n] = budget[n + 1]
         chosen: list[float] = []
         load = 0.0
-        for k, w in enumerate(weights):
+        eps_t = self.eps_t
+        for n, m in enumerate(jobs):
+            w = rates[n] * needs[m]
             heapq.heappush(chosen, -w)
             load += w
-            if load > budget[k]:
+            if load > budget[n] * (1.0 + _RELATIVE_TOLERANCE) + eps_t:
                 load += heapq.heappop(chosen)
-        return reserved + min(fits, len(chosen))
+        return len(chosen)
+
+
+#: What the bound reads of one active robot (see ``_Bound.__call__``).
+_Robot = tuple[
+    float, float, float, float, bool, list[float], list[float], list[float], list[bool],
+    list[float],
+]
+
+
+class _Trips:
+    """Test 3 of :func:`upper_bound` on one state: can every task of a set complete, counting
+    whole trips?
+
+    Every trip from the depot that brings units to task j lasts at least 2 d(0, j) / v and
+    carries at most C. Take the tasks due by tau, the farthest first: the units of the k
+    farthest, less what carried units can cover of them, need at least n_k = ceil(units /
+    C) trips, each at least a round trip to the k-th farthest; so the i-th longest trip lasts
+    at least g_i, read off the n_k. A robot's trips follow one another from its first depot
+    visit on, and its last one due by tau only has to get there: the trips' time is at most
+    the sum over the robots that can make one of (tau - start) plus one one-way leg each; so
+    sum_i g_i (2 - [i <= robots]) must fit in the sum of (tau - start). A robot that uses its
+    carried units reaches the depot no earlier than after its cheapest detour through a task;
+    one that does not frees no units: both cases are tried for every robot that carries some.
+    """
+
+    def __init__(
+        self,
+        bound: _Bound,
+        robots: list[_Robot],
+        candidates: list[int],
+        taus: list[float],
+        needs: list[float],
+        starts: list[float],
+        reachable: list[bool],
+        direct_ok: set[tuple[int, int]],
+    ) -> None:
+        self.robots, self.candidates, self.taus, self.needs = robots, candidates, taus, needs
+        self.reachable = reachable
+        self.eps_t = bound.eps_t
+        self.capacity = max(rob[3] for rob in robots)
+        self.fastest = [
+            min((rob[6][i] for rob in robots if rob[8][i]), default=math.inf) for i in candidates
+        ]
+        # A robot that carries units either keeps them (they cover nothing) or takes them to
+        # the tasks of its trip before its first depot visit, whose largest detour D (s) is
+        # at least one of a few levels L_1 < L_2 < ...: in the case L_i <= D < L_{i+1}, its
+        # depot visit is delayed by L_i and its units cover only tasks of detour < L_{i+1}.
+        options: list[list[tuple[int, float, float, list[bool]]]] = []
+        for k, rob in enumerate(robots):
+            if rob[4] or rob[1] <= 0:
+                continue
+            travel, out = rob[5], rob[6]
+            detour = [
+                max(0.0, travel[i + 1] + out[i] - travel[0]) if (k, i) in direct_ok else math.inf
+                for i in candidates
+            ]
+            levels = sorted({d for d in detour if d < math.inf})
+            if not levels:
+                continue
+            if len(levels) > _MAX_LEVELS:  # keep the smallest and a spread of the others
+                step = (len(levels) - 1) / (_MAX_LEVELS - 1)
+                levels = sorted({levels[round(j * step)] for j in range(_MAX_LEVELS)})
+            ways = [(k, 0.0, 0.0, [False] * len(candidates))]  # keeps its units
+            for j, level in enumerate(levels):
+                below = levels[j + 1] if j + 1 < len(levels) else math.inf
+                ways.append((k, level, rob[1], [d < below for d in detour]))
+            options.append(ways)
+        self.cases: list[tuple[list[float], list[tuple[float, list[bool]]]]] = []
+        for combo in itertools.product(*options):
+            begin = list(starts)
+            held = []
+            for k, delay, units, ok in combo:
+                begin[k] += delay
+                if units > 0:
+                    held.append((units, ok))
+            self.cases.append((begin, held))
+
+    def all_fit(self, members: Sequence[int]) -> bool:
+        """Whether every task of ``members`` (indices into the candidates, deadline order)
+        may complete; False is proven."""
+        loose = sum(self.needs[m] for m in members if not self.reachable[m])
+        for begin, held in self.cases:
+            carried = sum(units for units, _ in held) - loose
+            if carried >= 0 and self._margin(members, begin, held, carried, 0.0) >= 0.0:
+                return True
+        return False
+
+    def slack(self, members: Sequence[int]) -> float:
+        """How much time (s) the whole-trip test of ``all_fit`` has to spare in its best
+        case (negative: it fails): a measure of how comfortably ``members`` may complete,
+        which orders the search's branches (it proves nothing)."""
+        loose = sum(self.needs[m] for m in members if not self.reachable[m])
+        best = -math.inf
+        for begin, held in self.cases:
+            carried = sum(units for units, _ in held) - loose
+            if carried >= 0:
+                best = max(best, self._margin(members, begin, held, carried, best))
+        return best
+
+    def _margin(
+        self,
+        members: Sequence[int],
+        begin: list[float],
+        held: list[tuple[float, list[bool]]],
+        carried: float,
+        stop: float,
+    ) -> float:
+        """The least time to spare (s) over the deadlines in one case; it stops at the
+        first deadline with less than ``stop`` to spare."""
+        robots, candidates, taus, needs = self.robots, self.candidates, self.taus, self.needs
+        capacity, fastest = self.capacity, self.fastest
+        due = [m for m in members if self.reachable[m]]
+        first = []  # per robot: the first of ``due`` it can reach from the depot in time
+        for k, rob in enumerate(robots):
+            out, round_ok, start = rob[6], rob[8], begin[k]
+            found = len(due)
+            for n, m in enumerate(due):
+                i = candidates[m]
+                if round_ok[i] and start + out[i] <= taus[m]:
+                    found = n
+                    break
+            first.append(found)
+        scale = 1.0 + _RELATIVE_TOLERANCE
+        order: list[tuple[float, int]] = []  # the tasks due so far, farthest first
+        margin = math.inf
+        for n, m in enumerate(due):
+            bisect.insort(order, (-fastest[m], m))
+            if n + 1 < len(due) and taus[due[n + 1]] == taus[m]:
+                continue  # ties: check the whole group at once
+            tau = taus[m]
+            windows = [tau - begin[k] for k in range(len(robots)) if first[k] <= n]
+            fleet = len(windows)
+            cost = 0.0
+            trips = 0
+            units = 0.0
+            lengths: list[float] = []  # the trips' least one-way lengths, longest first (s)
+            near = [0.0] * len(held)  # units of the tasks so far each carrying robot reaches
+            for minus, j in order:
+                units += needs[j]
+                cover = 0.0
+                for h, (amount, ok) in enumerate(held):
+                    if ok[j]:
+                        near[h] += needs[j]
+                    cover += amount if amount < near[h] else near[h]
+                left = units - (carried if carried < cover else cover)
+                if left > 0:
+                    needed = math.ceil(left / capacity - 1e-9)
+                    while trips < needed:
+                        cost -= minus if trips < fleet else 2.0 * minus
+                        lengths.append(-minus)
+                        trips += 1
+            margin = min(margin, sum(windows) * scale + self.eps_t - cost)
+            if margin >= 0.0 and fleet > 1 and trips > 1 and not _pack(lengths, windows, self.eps_t):
+                return -math.inf
+            if margin < stop:
+                return margin
+        return margin
+
+
+def _pack(lengths: list[float], windows: list[float], eps: float) -> bool:
+    """Whether trips of these least one-way lengths (s, longest first) can be shared out
+    among robots with these time windows (s): a robot's trips take twice their lengths but
+    its longest may be its last, which only has to get there."""
+    count = len(windows)
+    total = [0.0] * count
+    longest = [0.0] * count
+    limit = [w * (1.0 + _RELATIVE_TOLERANCE) + eps for w in windows]
+
+    def place(i: int) -> bool:
+        if i == len(lengths):
+            return True
+        g = lengths[i]
+        tried = set()
+        for k in range(count):
+            here = (limit[k], total[k], longest[k])
+            if here in tried:
+                continue  # a robot just like one tried already
+            tried.add(here)
+            top = longest[k] or g
+            if 2.0 * (total[k] + g) - top <= limit[k]:
+                before = total[k], longest[k]
+                total[k], longest[k] = total[k] + g, top
+                if place(i + 1):
+                    return True
+                total[k], longest[k] = before
+        return False
+
+    return place(0)
+
+
+def _visits(slack: float, cycle: float) -> float:
+    """floor(slack / cycle) for slack >= 0 (visits that still fit), at most 1e6; cycle may be
+    +inf (no reload possible: 0) or 0 (a task at the depot: unlimited)."""
+    if cycle <= 0.0:
+        return 1e6
+    return min(float(math.floor(slack / cycle)), 1e6)
 
 
 def upper_bound(state: State) -> int:
@@ -385,21 +746,26 @@ class _Search:
         self.best = value
         self.best_path = list(self.path)
 
-    def search(self, state: State, robot: int, cap: int) -> int:
+    def search(self, state: State, robot: int, cap: int, bound: int | None = None) -> int:
         """An upper bound on the tasks the best continuation of ``state`` completes (exact
         when the subtree was searched to the end); improves the incumbent on the way.
 
-        ``cap``: an upper bound of the parent (it bounds every child too)."""
+        ``cap``: an upper bound of the parent (it bounds every child too); ``bound``: the
+        state's own bound if already computed."""
         self.nodes += 1
         if self.stopped is None:
             if self.nodes >= self.max_nodes:
                 self.stopped = "node limit"
             elif self.clock() > self.deadline:
                 self.stopped = "time limit"
-        reserved = int(np.count_nonzero(state.task_unreserved == 0))
         key = state_key(state)
-        bound = min(cap, self.bound(state, self.best))
         known = self.memo.get(key)
+        if known is not None and known <= self.best:
+            return known
+        reserved = int(np.count_nonzero(state.task_unreserved == 0))
+        if bound is None:
+            bound = self.bound(state, self.best)
+        bound = min(bound, cap)
         if known is not None and known < bound:
             bound = known
         if bound <= self.best:
@@ -410,23 +776,36 @@ class _Search:
         if self.stopped is not None:
             return bound
         actions = self.actions(state, robot)
+        # Every branch is played to its next choice and bounded first; the promising ones are
+        # searched first: highest bound, then most time to spare, then BiG-MRTA's order.
         result = reserved
-        skipped = False
-        last = len(actions) - 1
+        branches = []
         for k, action in enumerate(actions):
+            child = state if k == len(actions) - 1 else state.copy()
+            self.problem.step(child, robot, action)
+            following = self.advance(child)
+            if following is None:  # the episode ends: a leaf
+                value = int(np.count_nonzero(child.task_unreserved == 0))
+                if value > self.best:
+                    self.path.append((robot, action))
+                    self.improve(value)
+                    self.path.pop()
+                result = max(result, value)
+                continue
+            child_bound = min(bound, self.bound(child, self.best, slack=True))
+            if child_bound <= self.best:
+                self.nodes += 1
+                result = max(result, child_bound)
+                continue
+            branches.append((-child_bound, -self.bound.slack, k, child, following, action))
+        branches.sort(key=lambda branch: branch[:3])
+        skipped = False
+        for minus, _, _, child, following, action in branches:
             if self.best >= bound or self.stopped is not None:
                 skipped = True
                 break
-            child = state if k == last else state.copy()
-            self.problem.step(child, robot, action)
             self.path.append((robot, action))
-            following = self.advance(child)
-            if following is None:
-                value = int(np.count_nonzero(child.task_unreserved == 0))
-                if value > self.best:
-                    self.improve(value)
-            else:
-                value = self.search(child, following, bound)
+            value = self.search(child, following, bound, -minus)
             self.path.pop()
             result = max(result, value)
         result = bound if skipped else min(result, bound)

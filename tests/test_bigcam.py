@@ -253,3 +253,29 @@ def test_options_are_checked(net: BiGCAMNet) -> None:
     episode = sampled.run(generate_scenario(20, 3, seed=1), seed=3)
     again = sampled.run(generate_scenario(20, 3, seed=1), seed=3)
     assert episode.decisions == again.decisions  # sampled with the episode's generator
+
+
+def test_a_v1_plugin_weights_equal_the_sb3_policys_on_variants() -> None:
+    from mrta.rl.vecenv import BatchedEnv
+    from mrta_plugins.bigcam.learned import BiGCAMActorCritic
+
+    torch.manual_seed(4)
+    v1 = BiGCAMNet(hidden=16, heads=2, task_features=5, robot_features=8).eval()
+    variants = {"speed": (0.005, 0.015), "release_fraction": 0.5, "failure_fraction": 0.5}
+    env = BatchedEnv(1, 25, 4, action="bigraph", generator=variants)
+    policy = BiGCAMActorCritic(
+        env.observation_space, env.action_space, lambda _: 1e-4, arch=dict(v1.arch)
+    )
+    policy.net.load_state_dict(v1.state_dict())
+    inc = BiGCAMIncentive(network=v1)
+    assert inc.observation == "v1"
+    env.seed(5)
+    obs = env.reset()
+    for _ in range(30):
+        action, _ = policy.predict(obs, deterministic=True)
+        state = env.slots[0].state
+        w_env = np.exp(action.reshape(4, 25)) * state.feasible
+        np.testing.assert_allclose(inc.weights(state), w_env, rtol=1e-5)
+        obs, _, _, _ = env.step(action)
+    nearest = Allocator(incentive=BiGCAMIncentive(network=v1, bigraph="nearest", peers=2))
+    assert 0.0 <= nearest.run(generate_scenario(30, 6, seed=3, **variants)).completion_rate <= 1

@@ -153,3 +153,31 @@ def test_bad_options_are_value_errors(net: CapAMNet) -> None:
         Allocator("capam", colour="red")
     with pytest.raises(ValueError, match="sample"):  # typed by the factory's signature
         Allocator("capam", network=net, sample="False")
+
+
+def test_a_v1_plugin_decides_as_the_trained_sb3_policy_on_variants() -> None:
+    # Observation v1 (docs/env.md) on a mixed fleet with releases and failures: the plugin's
+    # features from the state are the batched training env's, and its decisions the policy's
+    # (compacted batch, live tasks only).
+    from mrta.rl.vecenv import BatchedEnv
+    from mrta_plugins.capam.learned import CapAMActorCritic
+
+    torch.manual_seed(3)
+    v1 = CapAMNet(hidden=16, heads=2, task_features=5, robot_features=8).eval()
+    assert v1.observation == "v1"
+    variants = {"capacity": (3, 9), "release_fraction": 0.5, "failure_fraction": 0.5}
+    env = BatchedEnv(1, 25, 4, generator=variants)
+    policy = CapAMActorCritic(
+        env.observation_space, env.action_space, lambda _: 1e-4, arch=dict(v1.arch)
+    )
+    policy.net.load_state_dict(v1.state_dict())
+    plugin = CapAMPolicy(network=v1)
+    env.seed(4)
+    obs = env.reset()
+    for _ in range(40):
+        action, _ = policy.predict(obs, deterministic=True)
+        state = env.slots[0].state
+        assert int(action[0]) == plugin.decide(state, state.robot)
+        obs, *_ = env.step(action)
+    episode = Allocator(policy=plugin).run(generate_scenario(30, 5, seed=2, **variants))
+    assert 0.0 <= episode.completion_rate <= 1.0

@@ -256,3 +256,24 @@ def test_a_checkpoint_names_a_registered_learned_model(tmp_path: Path, capam_fil
     assert other.model == "nobody" and other.arch == c.arch
     with pytest.raises(ValueError, match=r"learned 'nobody' is not installed; installed: .*capam"):
         build_network(other)
+
+
+def test_a_checkpoint_records_the_observation_its_network_reads(tmp_path: Path) -> None:
+    torch.manual_seed(2)
+    v1 = CapAMNet(hidden=16, heads=4, task_features=5, robot_features=8)
+    path = save_checkpoint(tmp_path / "v1.pt", model_checkpoint(v1))
+    loaded, data = load_network(path, "capam")
+    assert data.observation == "v1" and loaded.observation == "v1"
+    # A file written before v1 existed has no "observation": it reads v0.
+    assert (
+        load_checkpoint(Path(__file__).parents[1] / "plugins/capam/models/default.pt").observation
+        == "v0"
+    )
+    # The file's word and its architecture must agree.
+    lying = Checkpoint("capam", dict(v1.arch), v1.state_dict(), observation="v0")
+    with pytest.raises(ValueError, match="reads observation 'v0' but its architecture reads 'v1'"):
+        build_network(load_checkpoint(save_checkpoint(tmp_path / "lying.pt", lying)))
+    with pytest.raises(ValueError, match="observation: 'v7' must be one of v0, v1"):
+        save_checkpoint(tmp_path / "bad.pt", Checkpoint("capam", {}, {}, observation="v7"))
+    with pytest.raises(ValueError, match="feature sizes: 5 task and 5 robot features match no"):
+        CapAMNet(task_features=5, robot_features=5)

@@ -181,3 +181,84 @@ def test_training_env_observation_has_depot_and_no_adjacency() -> None:
     obs, _ = env.reset(seed=0)
     assert "depot" in obs and "task_adjacency" not in obs and "robot_adjacency" not in obs
     assert env.observation_space.contains(obs)
+
+
+def test_v1_inputs_from_state_equal_inputs_from_the_observation() -> None:
+    from mrta.env import CollectiveTransportEnv
+
+    variants = {"capacity": (3, 9), "release_fraction": 0.5, "failure_fraction": 0.5}
+    env = CollectiveTransportEnv(20, 4, observation="v1", generator=variants)
+    obs, _ = env.reset(seed=3)
+    for _ in range(15):
+        a = from_state(env.state, observation="v1")
+        b = from_observation({k: torch.as_tensor(v[None]) for k, v in obs.items()})
+        for name, x, y in zip(a._fields, a, b, strict=True):
+            assert torch.equal(x, y.to(x.dtype)), name
+        obs, _, done, _, _ = env.step(int(np.flatnonzero(obs["action_mask"])[-1]))
+        if done:
+            break
+    with pytest.raises(ValueError, match="observation: 'v9' must be one of v0, v1"):
+        from_state(env.state, observation="v9")
+
+
+@pytest.mark.parametrize("kind", ["capam", "bigcam"])
+def test_a_compacted_batch_gives_the_padded_batchs_outputs(kind: str) -> None:
+    # The live tasks and active robots only, trimmed to the largest count: the same
+    # log-probabilities / weights on every live entry (rounding apart), mapped back in place.
+    from mrta.nn.inputs import compact
+    from mrta.rl.vecenv import BatchedEnv
+    from mrta_plugins.bigcam.network import BiGCAMNet
+    from mrta_plugins.capam.network import CapAMNet
+
+    env = BatchedEnv(6, 30, 5, generator={"failure_fraction": 0.5})
+    env.seed(0)
+    obs = env.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(25):  # into the episodes: dead tasks, failed robots
+        obs, *_ = env.step(
+            np.array([int(rng.choice(np.flatnonzero(m))) for m in obs["action_mask"]])
+        )
+    x = from_observation({k: torch.as_tensor(v) for k, v in obs.items()})
+    xc, where = compact(x)
+    assert xc.task_mask.shape[1] == int(x.task_mask.sum(1).max()) < 30
+    torch.manual_seed(0)
+    with torch.no_grad():
+        if kind == "capam":
+            net = CapAMNet(hidden=16, heads=2, task_features=5, robot_features=8)
+            full, value = net(x)
+            small, value_c = net(xc)
+            back = where.actions_to_full(small, -float("inf"))
+            finite = torch.isfinite(full)
+            assert torch.equal(finite, torch.isfinite(back))
+            torch.testing.assert_close(back[finite], full[finite], rtol=1e-5, atol=1e-5)
+        else:
+            net = BiGCAMNet(hidden=16, heads=2, task_features=5, robot_features=8)
+            mu, _, value = net(x)
+            mu_c, _, value_c = net(xc)
+            from mrta_plugins.bigcam.network import edge_mask
+
+            edges = edge_mask(x)
+            back = where.edges_to_full(mu_c).reshape(mu.shape)
+            torch.testing.assert_close(back[edges], mu[edges], rtol=1e-5, atol=1e-5)
+            assert torch.equal(where.edges_from_full(where.edges_to_full(mu_c)), mu_c)
+        torch.testing.assert_close(value_c, value, rtol=1e-5, atol=1e-5)
+
+
+def test_bf16_autocast_stays_close_to_float32() -> None:
+    # The bf16 training path (CPU autocast, the fused Laplacian) computes the same function.
+    from mrta_plugins.capam.network import CapAMNet
+
+    env = TrainingEnv(25, 4, observation="v1")
+    obs, _ = env.reset(seed=1)
+    x = from_observation({k: torch.as_tensor(v[None]) for k, v in obs.items()})
+    torch.manual_seed(0)
+    net = CapAMNet(hidden=32, heads=4, task_features=5, robot_features=8)
+    with torch.no_grad():
+        exact, value = net(x)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            low, v_low = net(x)
+    assert low.dtype == torch.float32 and v_low.dtype == torch.float32
+    finite = torch.isfinite(exact)
+    assert torch.equal(finite, torch.isfinite(low))
+    assert (low[finite] - exact[finite]).abs().max() < 0.05
+    assert (v_low - value).abs().max() < 0.05

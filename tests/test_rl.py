@@ -1,5 +1,6 @@
-"""mrta.rl: the training env, micro-batched PPO, the training loop (smoke runs, checkpoints,
-exact resume after Ctrl-C) and the expert warm start."""
+"""mrta.rl: the training envs (one-episode and batched), micro-batched PPO, the training loop
+(smoke runs, the tracked run folder, exact resume after Ctrl-C, mixes) and the expert warm
+start."""
 
 from __future__ import annotations
 
@@ -18,6 +19,8 @@ from mrta.rl import train as training
 from mrta.rl.checkpoint import load_checkpoint, load_network
 from mrta.rl.envs import TrainingEnv
 from mrta.rl.expert import collect_expert_states, warm_start
+from mrta.rl.mix import MixEntry, ScenarioMix
+from mrta.rl.vecenv import BatchedEnv
 from mrta_plugins.bigcam.network import BiGCAMNet
 from mrta_plugins.capam.network import CapAMNet
 
@@ -154,10 +157,13 @@ def test_cli_smoke_run_trains_checkpoints_and_runs(
     assert [int(r["timesteps"]) for r in rows] == list(range(512, steps + 1, 512))
     assert all(0.0 <= float(r["completion_mean"]) <= 1.0 for r in rows)
     assert all(float(r["steps_per_s"]) > 0 for r in rows)
-    names = sorted(p.name for p in (out / "checkpoints").iterdir())
-    assert names == [training.CHECKPOINT_NAME.format(s) for s in range(1024, steps + 1, 1024)]
-    final = load_checkpoint(out / "checkpoints" / names[-1], model)
+    # The tracked layout: one of each file, replaced; no milestone reached, no checkpoints/.
+    names = sorted(p.name for p in out.iterdir())
+    assert names == [".gitattributes", "config.json", "curve.csv", "model.pt", "state.pt"]
+    assert (out / ".gitattributes").read_text() == "*.pt binary\n"
+    final = load_checkpoint(out / "state.pt", model)
     assert final.resume["num_timesteps"] == steps and final.training["steps"] == steps
+    assert final.observation == "v1" and final.arch["task_features"] == 5
     _, data = load_network(out / "model.pt", model)
     assert data.resume is None and data.arch["hidden"] == 16
     allocator = Allocator(model, checkpoint=str(out / "model.pt"))
@@ -183,38 +189,54 @@ def test_cli_smoke_run_trains_checkpoints_and_runs(
     assert code == 0 and '"completion_rate"' in capsys.readouterr().out
 
 
+#: A tiny mix of sizes and variants (curriculum on): every episode draws from it.
+TINY_MIX = {
+    "entries": [
+        {"n_tasks": 10, "n_robots": 2},
+        {"n_tasks": 15, "n_robots": 3, "generator": {"release_fraction": 0.5}},
+        {"n_tasks": 12, "n_robots": 4, "generator": {"failure_fraction": 0.5, "capacity": [3, 9]}},
+    ]
+}
+
+
 def test_interrupt_then_resume_equals_an_uninterrupted_run(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    # A mix with a curriculum, the batched envs, observation v1: the tracked run folder
+    # resumes to exactly the weights, optimizer state and curve of the uninterrupted run.
+    changes = {"mix": TINY_MIX, "curriculum_steps": 200}
     logs: list[str] = []
     whole = training.train(
-        tiny_config("bigcam", tmp_path / "whole"), progress=False, log=logs.append
+        tiny_config("bigcam", tmp_path / "whole", **changes), progress=False, log=logs.append
     )
     assert whole.steps == 384
     assert sorted(p.name for p in whole.checkpoints) == [
-        training.CHECKPOINT_NAME.format(256),
-        training.CHECKPOINT_NAME.format(384),
+        "state.pt",
+        training.CHECKPOINT_NAME.format(256),  # the milestone (200), weights only
     ]
+    milestone = load_checkpoint(tmp_path / "whole" / "checkpoints" / whole.checkpoints[0].name)
+    assert milestone.resume is None and milestone.observation == "v1"
 
     calls = {"n": 0}
-    original = TrainingEnv.step
+    original = BatchedEnv.step_wait
 
-    def interrupting(self, action):
+    def interrupting(self):
         calls["n"] += 1
-        if calls["n"] == 2 * 64 + 2 * 20:  # in the second rollout (2 envs x 64 steps each)
+        if calls["n"] == 64 + 20:  # in the second rollout (64 steps of 2 envs each)
             raise KeyboardInterrupt
-        return original(self, action)
+        return original(self)
 
-    monkeypatch.setattr(TrainingEnv, "step", interrupting)
+    monkeypatch.setattr(BatchedEnv, "step_wait", interrupting)
     part = training.train(
-        tiny_config("bigcam", tmp_path / "split"), progress=False, log=logs.append
+        tiny_config("bigcam", tmp_path / "split", **changes), progress=False, log=logs.append
     )
-    monkeypatch.setattr(TrainingEnv, "step", original)
+    monkeypatch.setattr(BatchedEnv, "step_wait", original)
     assert part.interrupted and part.steps == 128
     assert any("interrupted: saved" in line and "--resume" in line for line in logs)
-    assert (tmp_path / "split" / "checkpoints" / training.CHECKPOINT_NAME.format(128)).is_file()
+    saved = load_checkpoint(tmp_path / "split" / "state.pt")
+    assert saved.resume["num_timesteps"] == 128
     with pytest.raises(ValueError, match="already holds a training run"):
-        training.train(tiny_config("bigcam", tmp_path / "split"), progress=False)
+        training.train(tiny_config("bigcam", tmp_path / "split", **changes), progress=False)
     done = training.resume(tmp_path / "split", progress=False, log=logs.append)
     assert done.steps == 384 and not done.interrupted
 
@@ -222,10 +244,11 @@ def test_interrupt_then_resume_equals_an_uninterrupted_run(
     b = load_checkpoint(tmp_path / "split" / "model.pt")
     for key in a.weights:
         assert torch.equal(a.weights[key], b.weights[key]), key
-    ca = load_checkpoint(whole.checkpoints[-1])
-    cb = load_checkpoint(done.checkpoints[-1])
+    ca = load_checkpoint(tmp_path / "whole" / "state.pt")
+    cb = load_checkpoint(tmp_path / "split" / "state.pt")
     for key in ca.tensors:
         assert torch.equal(ca.tensors[key], cb.tensors[key]), key
+    assert ca.resume["envs"] == cb.resume["envs"]  # the same episodes in progress
     rows_a = training.read_curve(tmp_path / "whole" / "curve.csv")
     rows_b = training.read_curve(tmp_path / "split" / "curve.csv")
     same = ("timesteps", "episodes", "completion_mean", "policy_loss", "value_loss")
@@ -279,7 +302,7 @@ def test_sizes_read_from_config_json_are_bounded_before_allocating(tmp_path: Pat
     assert 0 < need < more  # the expert's states count too
 
 
-def test_resume_falls_back_to_the_previous_checkpoint_and_checks_config_json(
+def test_resume_falls_back_to_a_legacy_checkpoint_and_checks_config_json(
     tmp_path: Path,
 ) -> None:
     import json
@@ -291,8 +314,8 @@ def test_resume_falls_back_to_the_previous_checkpoint_and_checks_config_json(
         progress=False,
         log=lambda s: None,
     )
-    names = [p.name for p in done.checkpoints]
-    assert names == [training.CHECKPOINT_NAME.format(s) for s in (128, 256)]
+    assert [p.name for p in done.checkpoints] == ["state.pt"]  # replaced, not accumulated
+    assert not (out / "checkpoints").exists()
 
     # config.json asking for a huge network: refused before anything is built.
     hostile = tmp_path / "hostile"
@@ -303,22 +326,166 @@ def test_resume_falls_back_to_the_previous_checkpoint_and_checks_config_json(
     with pytest.raises(ValueError, match="hidden = 1048576 must be an integer from 1 to 4096"):
         training.resume(hostile, steps=384, progress=False, log=lambda s: None)
 
-    # The latest checkpoint corrupt (cut short): resume says so and continues from the one
-    # before, redoing its steps.
-    latest = out / "checkpoints" / names[-1]
-    latest.write_bytes(latest.read_bytes()[:1000])
+    # A folder of the layout before state.pt (resumable checkpoints/step-N.pt): state.pt cut
+    # short, resume says so and continues from the newest usable one, redoing its steps.
+    legacy = tmp_path / "legacy"
+    shutil.copytree(out, legacy)
+    (legacy / "checkpoints").mkdir()
+    shutil.copy(legacy / "state.pt", legacy / "checkpoints" / training.CHECKPOINT_NAME.format(256))
+    state = legacy / "state.pt"
+    state.write_bytes(state.read_bytes()[:1000])
     logs: list[str] = []
-    resumed = training.resume(out, steps=384, progress=False, log=logs.append)
+    resumed = training.resume(legacy, steps=384, progress=False, log=logs.append)
     assert resumed.steps == 384 and not resumed.interrupted
-    assert any(f"cannot use {names[-1]}" in line for line in logs), logs
-    assert any(f"falling back to the previous checkpoint {names[0]}" in line for line in logs)
-    assert any("resuming" in line and "at step 128" in line for line in logs), logs
-    assert load_checkpoint(latest).resume["num_timesteps"] == 256  # rewritten, readable again
-    rows = training.read_curve(out / "curve.csv")
+    assert any("cannot use state.pt" in line for line in logs), logs
+    assert any("falling back to the previous checkpoint step-" in line for line in logs)
+    assert any("resuming" in line and "at step 256" in line for line in logs), logs
+    assert load_checkpoint(state).resume["num_timesteps"] == 384  # rewritten, readable again
+    rows = training.read_curve(legacy / "curve.csv")
     assert [r["timesteps"] for r in rows] == [128, 256, 384]
 
-    # Nothing usable at all: one error listing why each was refused.
-    for path in (out / "checkpoints").glob("*.pt"):
+    # Nothing usable at all: one error listing why each was refused, saying what to do.
+    for path in [state, *(legacy / "checkpoints").glob("*.pt")]:
         path.write_bytes(b"junk")
-    with pytest.raises(ValueError, match=r"no usable checkpoint .*\(3 tried\)"):
-        training.resume(out, steps=512, progress=False, log=lambda s: None)
+    with pytest.raises(ValueError, match=r"no usable checkpoint .*\(2 tried; a state.pt"):
+        training.resume(legacy, steps=512, progress=False, log=lambda s: None)
+
+
+def test_the_batched_env_matches_the_one_episode_env_step_for_step() -> None:
+    # The same scenarios from the same seeds, observations, rewards, dones and infos (the
+    # final observation of an episode included), for both observations and both actions.
+    from functools import partial
+
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    mix = ScenarioMix.from_dict(TINY_MIX)
+    for observation, action, size in (
+        ("v0", "task", (12, 3)),
+        ("v0", "bigraph", (12, 3)),
+        ("v1", "task", None),
+        ("v1", "bigraph", None),
+    ):
+        kw = {"action": action, "observation": observation, "mix": None if size else mix}
+        n_t, n_r = size or (0, 0)
+        old = DummyVecEnv([partial(TrainingEnv, n_t, n_r, **kw)] * 3)
+        new = BatchedEnv(3, n_t, n_r, **kw)
+        assert old.observation_space == new.observation_space
+        assert old.action_space == new.action_space
+        old.seed(5)
+        new.seed(5)
+        o1, o2 = old.reset(), new.reset()
+        rng = np.random.default_rng(0)
+        ends = 0
+        for step in range(150):
+            assert all(np.array_equal(o1[k], o2[k]) for k in o1), (observation, action, step)
+            if action == "task":
+                a = np.array([int(rng.choice(np.flatnonzero(m))) for m in o1["action_mask"]])
+            else:
+                a = rng.normal(size=(3, new.max_robots * new.max_tasks)).astype(np.float32)
+            o1, r1, d1, i1 = old.step(a)
+            o2, r2, d2, i2 = new.step(a)
+            assert np.array_equal(r1, r2) and np.array_equal(d1, d2)
+            for x, y in zip(i1, i2, strict=True):
+                assert x["completion_rate"] == y["completion_rate"]
+                assert x["task_action"] == y["task_action"]
+                if "terminal_observation" in x:
+                    ends += 1
+                    t1, t2 = x["terminal_observation"], y["terminal_observation"]
+                    assert all(np.array_equal(t1[k], t2[k]) for k in t1)
+        assert ends >= 3  # episodes ended (and the next ones matched too)
+
+
+def test_the_batched_env_saves_and_restores_its_episodes_exactly() -> None:
+    mix = ScenarioMix.from_dict(TINY_MIX)
+    env = BatchedEnv(3, action="bigraph", mix=mix)
+    env.seed(1)
+    env.reset()
+    rng = np.random.default_rng(2)
+    shape = (3, env.max_robots * env.max_tasks)
+    for _ in range(40):
+        env.step(rng.normal(size=shape).astype(np.float32))
+    saved = env.resume_states()
+    twin = BatchedEnv(3, action="bigraph", mix=mix)
+    obs = twin.restore_states(saved)
+    assert all(np.array_equal(obs[k], env.observations()[k]) for k in obs)
+    for _ in range(60):  # the same future, episode ends and the next scenarios included
+        a = rng.normal(size=shape).astype(np.float32)
+        o1, r1, d1, _ = env.step(a)
+        o2, r2, d2, _ = twin.step(a)
+        assert np.array_equal(r1, r2) and np.array_equal(d1, d2)
+        assert all(np.array_equal(o1[k], o2[k]) for k in o1)
+    with pytest.raises(ValueError, match="does not replay"):
+        bad = [dict(s, actions=[999]) for s in saved]
+        twin.restore_states(bad)
+
+
+def test_a_mix_draws_its_entries_and_ramps_sizes_in() -> None:
+    mix = ScenarioMix(
+        [MixEntry(10, 2), MixEntry(30, 4, {"release_fraction": 0.5}), MixEntry(50, 6)],
+        curriculum_steps=1000,
+    )
+    assert (mix.max_tasks, mix.max_robots) == (50, 6)
+    assert mix.probabilities(0).tolist() == [1.0, 0.0, 0.0]  # only the smallest at first
+    assert mix.probabilities(500).tolist() == [0.5, 0.5, 0.0]  # limit 30 tasks
+    assert np.allclose(mix.probabilities(1000), 1 / 3)
+    mix.steps = 10**6
+    rng = np.random.default_rng(0)
+    drawn = [mix(rng) for _ in range(60)]
+    assert {s.n_tasks for s in drawn} == {10, 30, 50}
+    assert all(s.release is not None for s in drawn if s.n_tasks == 30)
+    assert ScenarioMix.from_dict(mix.to_dict()).to_dict() == mix.to_dict()
+    with pytest.raises(ValueError, match="mix entry 0: n_tasks = 0"):
+        ScenarioMix.from_dict({"entries": [{"n_tasks": 0, "n_robots": 2}]})
+    with pytest.raises(ValueError, match="mix entry 0: generator options"):
+        ScenarioMix.from_dict(
+            {"entries": [{"n_tasks": 5, "n_robots": 2, "generator": {"release_fraction": 2}}]}
+        )
+
+
+def test_the_mix_variants_are_the_benchmark_suites() -> None:
+    from mrta.bench import suites
+    from mrta.rl import mix
+
+    for name, settings in mix.VARIANTS.items():
+        assert dict(suites.suite(name).generator) == settings, name
+    assert set(mix.PRESETS) == {"sizes", "variants", "all"}
+    assert (250, 60) in mix.MIX_SIZES and (50, 6) in mix.MIX_SIZES
+
+
+def test_the_train_command_names_the_options_of_mrta_rl() -> None:
+    from mrta.commands import train as command
+    from mrta.rl import mix, policies
+
+    assert command.PRESETS == mix.PRESETS
+    assert command.VECS == training.VECS
+    assert command.PRECISIONS == policies.PRECISIONS
+
+
+def test_observation_and_precision_options(tmp_path: Path) -> None:
+    # v0 for a built-in model: its network reads 4 + 5 features; bf16: trains, the weights
+    # and the optimizer stay float32.
+    config = tiny_config("capam", tmp_path / "v0", observation="v0", steps=128, precision="bf16")
+    result = training.train(config, progress=False, log=lambda s: None)
+    saved = load_checkpoint(result.model_path, "capam")
+    assert saved.observation == "v0" and saved.arch["task_features"] == 4
+    assert all(t.dtype == torch.float32 for t in saved.weights.values())
+    net, _ = load_network(result.model_path, "capam")
+    assert net.observation == "v0"
+    with pytest.raises(ValueError, match="reads observation 'v0', not 'v1'"):
+        tiny_config(
+            "capam",
+            tmp_path / "x",
+            observation="v1",
+            arch={**TINY, "task_features": 4, "robot_features": 5},
+        ).validate()
+    with pytest.raises(ValueError, match="4 task and 8 robot features match no observation"):
+        tiny_config("capam", tmp_path / "x", arch={**TINY, "task_features": 4}).validate()
+    with pytest.raises(ValueError, match="precision: 'fp16' must be one of fp32, bf16"):
+        tiny_config("capam", tmp_path / "x", precision="fp16").validate()
+    with pytest.raises(ValueError, match="mix: 'huge' is not one of"):
+        tiny_config("capam", tmp_path / "x", mix="huge").validate()
+
+
+def test_old_run_folders_read_as_v0_in_sb3_envs() -> None:
+    config = training.TrainConfig.from_dict({"model": "capam", "out": "x"})
+    assert config.observation == "v0" and config.vec == "dummy"

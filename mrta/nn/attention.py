@@ -7,8 +7,8 @@ one score per (query, key) pair. CapAM has one query (the deciding robot's conte
 depot + tasks; BiG-CAM has one query per robot and the tasks as keys, so a decoder outputs an
 (N_R, N_T) matrix.
 
-Under CPU autocast (``mrta train --precision bf16``) the encoders run in bfloat16 and the
-decoder's scores in float32.
+Under CPU autocast (``mrta train --precision bf16``) the encoders and the glimpse run in
+bfloat16 and the decoder's final scores in float32.
 
 Masks are additive (-1e9 on masked keys), never -inf: a query whose keys are all masked gets a
 uniform (finite) glimpse instead of NaN; callers mask the scores they use.
@@ -68,7 +68,15 @@ class MultiHeadAttention(nn.Module):
         if mask is not None:
             bias = additive_mask(mask if mask.dim() == 3 else mask.unsqueeze(1), q.dtype)
             bias = bias.unsqueeze(1)  # (B, 1, Q or 1, N): same mask for every head
-        out = F.scaled_dot_product_attention(q, k, v, attn_mask=bias)
+        if torch.is_autocast_enabled(q.device.type):
+            # bf16 training: PyTorch's CPU attention kernel is slow in bfloat16 (its backward
+            # ~10x the products'); the same attention from two products and a softmax.
+            scores = torch.matmul(q * (1.0 / math.sqrt(q.shape[-1])), k.transpose(-1, -2))
+            if bias is not None:
+                scores = scores + bias.to(scores.dtype)
+            out = torch.matmul(torch.softmax(scores, -1), v)
+        else:
+            out = F.scaled_dot_product_attention(q, k, v, attn_mask=bias)
         return self.w_o(out.transpose(1, 2).flatten(-2))
 
     def forward(
@@ -113,10 +121,11 @@ class AttentionDecoder(nn.Module):
 
         ``mask`` (B, N) or (B, Q, N) bool restricts the glimpse to the keys a query may use.
         """
+        g = self.glimpse.attend(query, keys.glimpse_k, keys.glimpse_v, mask)
         if torch.is_autocast_enabled(query.device.type):
             # Under autocast (bf16 training) the scores, which become log-probabilities, are
-            # computed in float32 from the (bf16) encodings; without it, exactly as written.
+            # computed in float32 from the (bf16) glimpse and keys; without it, as written.
             with torch.autocast(query.device.type, enabled=False):
-                return self.forward(query.float(), DecoderKeys(*(k.float() for k in keys)), mask)
-        g = self.glimpse.attend(query, keys.glimpse_k, keys.glimpse_v, mask)
+                q = self.w_q(g.float())
+                return torch.matmul(q, keys.logit_k.float().transpose(-1, -2)) * self.scale
         return torch.matmul(self.w_q(g), keys.logit_k.transpose(-1, -2)) * self.scale

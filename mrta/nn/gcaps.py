@@ -33,13 +33,21 @@ def similarity_adjacency(features: torch.Tensor, mask: torch.Tensor) -> torch.Te
     """(B, N, N) edge weights ``1 / (1 + ||f_i - f_j||)``, zero where either node is masked.
 
     The same formula as :func:`mrta.features.similarity_adjacency` (Euclidean norm of the
-    feature difference), computed exactly (no matrix-product shortcut).
+    feature difference), computed exactly (no matrix-product shortcut; under autocast, the
+    bf16 training path, with it).
 
     Args:
         features: (B, N, F) node features.
         mask: (B, N) bool, True for a real node.
     """
-    dist = torch.cdist(features, features, compute_mode="donot_use_mm_for_euclid_dist")
+    # Exact differences (no matrix-product shortcut), except in the bf16 training path, where
+    # the product form's rounding (~1e-7) is far below bf16's and it is ~10x faster.
+    mode = (
+        "use_mm_for_euclid_dist"
+        if torch.is_autocast_enabled(features.device.type)
+        else "donot_use_mm_for_euclid_dist"
+    )
+    dist = torch.cdist(features, features, compute_mode=mode)
     adjacency = 1.0 / (1.0 + dist)
     m = mask.to(adjacency.dtype)
     return adjacency * m.unsqueeze(-1) * m.unsqueeze(-2)

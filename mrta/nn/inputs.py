@@ -283,13 +283,14 @@ def _keep_first(mask: torch.Tensor, width: int) -> torch.Tensor:
     return order[:, :width]
 
 
-def compact(x: ModelInputs) -> tuple[ModelInputs, Compaction]:
+def compact(x: ModelInputs, multiple: int = 1) -> tuple[ModelInputs, Compaction]:
     """The batch restricted to its live tasks and real robots, trimmed to the largest count.
 
     The masked nodes a network never lets influence a real one (padding, dead tasks, v1's
     inactive robots) are dropped, so the networks' outputs on the live nodes are those of the
     full batch (summed in another order, so equal to rounding), at the cost of the live nodes.
-    The deciding robot is always kept.
+    The deciding robot is always kept. ``multiple``: round the kept widths up to a multiple
+    of it (fewer distinct shapes: oneDNN's bf16 kernels are built once per shape).
     """
     b, t = x.task_mask.shape
     r = x.robot_mask.shape[1]
@@ -299,6 +300,9 @@ def compact(x: ModelInputs) -> tuple[ModelInputs, Compaction]:
     robot_keep = x.robot_mask | decider
     t_c = max(int(x.task_mask.sum(1).max()), 1) if b else 1
     r_c = max(int(robot_keep.sum(1).max()), 1) if b else 1
+    if multiple > 1:
+        t_c = min(t, -(-t_c // multiple) * multiple)
+        r_c = min(r, -(-r_c // multiple) * multiple)
     tasks = _keep_first(x.task_mask, t_c)
     robots = _keep_first(robot_keep, r_c)
     where = (robots == x.robot.unsqueeze(1)).to(torch.int8).argmax(1)

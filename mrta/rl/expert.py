@@ -71,7 +71,8 @@ def _pad_stack(arrays: list[np.ndarray]) -> np.ndarray:
     shape = tuple(max(a.shape[k] for a in arrays) for k in range(arrays[0].ndim))
     out = np.zeros((len(arrays), *shape), dtype=arrays[0].dtype)
     for j, a in enumerate(arrays):
-        out[(j, *(slice(0, n) for n in a.shape))] = a
+        where: tuple[int | slice, ...] = (j, *(slice(0, n) for n in a.shape))
+        out[where] = a
     return out
 
 
@@ -100,12 +101,12 @@ class ExpertData:
 
     def subset(self, index: np.ndarray) -> ExpertData:
         return ExpertData(
-            [self.observations[k] for k in index],
+            [self.observations[int(k)] for k in index],
             self.actions[index],
-            [self.weights[k] for k in index],
+            [self.weights[int(k)] for k in index],
             self.returns[index],
             self.episode[index],
-            [self.matching[k] for k in index],
+            [self.matching[int(k)] for k in index],
         )
 
     def sizes(self) -> np.ndarray:
@@ -114,11 +115,11 @@ class ExpertData:
 
     def stacked(self, index: np.ndarray | slice | None = None) -> dict[str, np.ndarray]:
         """The observations of ``index`` stacked, padded to the largest of them."""
-        rows = range(len(self))[index if index is not None else slice(None)]
-        if isinstance(rows, range):
-            picked = [self.observations[k] for k in rows]
+        if index is None or isinstance(index, slice):
+            rows: Any = range(len(self))[index if index is not None else slice(None)]
         else:
-            picked = [self.observations[int(k)] for k in np.asarray(index)]
+            rows = np.asarray(index).reshape(-1)
+        picked = [self.observations[int(k)] for k in rows]
         return {key: _pad_stack([o[key] for o in picked]) for key in picked[0]}
 
     def inputs(self, index: np.ndarray | slice | None = None) -> ModelInputs:

@@ -90,7 +90,9 @@ def _entry(data: Any, k: int) -> MixEntry:
     generator = data.get("generator", {})
     if not isinstance(generator, Mapping):
         raise ValueError(f"mix entry {k}: generator = {generator!r} must be an object")
-    options = {key: tuple(v) if isinstance(v, list) else v for key, v in generator.items()}
+    options: dict[str, Any] = {
+        str(key): tuple(v) if isinstance(v, list) else v for key, v in generator.items()
+    }
     try:  # every generator option checked now, not in the middle of a run
         generate_scenario(2, 2, seed=0, **options)
     except (TypeError, ValueError) as exc:

@@ -132,7 +132,10 @@ class NetworkPolicy(ActorCriticPolicy):
         return None if len(chunks) == 1 else chunks
 
     def _prepare(self, x: ModelInputs) -> tuple[ModelInputs, Compaction]:
-        return compact(x) if self.compact else (x, identity_compaction(x))
+        if not self.compact:
+            return x, identity_compaction(x)
+        # bf16: widths rounded up to multiples of 8, so that oneDNN builds few kernels.
+        return compact(x, 8 if self.precision == "bf16" else 1)
 
     def _map(self, x: ModelInputs, fn: Callable[..., tuple], *per_row: torch.Tensor) -> tuple:
         """``fn(x_chunk, where, *rows_chunk)`` over the size chunks, outputs back in order."""
@@ -145,7 +148,7 @@ class NetworkPolicy(ActorCriticPolicy):
             xc, where = self._prepare(index_inputs(x, index))
             parts.append(fn(xc, where, *(t[index] for t in per_row)))
         order = torch.cat(chunks)
-        out = []
+        out: list[torch.Tensor | None] = []
         for k, first in enumerate(parts[0]):
             if first is None:
                 out.append(None)

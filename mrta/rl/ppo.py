@@ -78,8 +78,9 @@ class MicroBatchPPO(PPO):
             approx_kl_divs = []
             for data in self.rollout_buffer.get(self.batch_size):
                 sizes = getattr(self.policy, "state_sizes", None)
-                if sizes is not None and self.micro_batch_size is not None:
-                    data = _reorder(data, torch.argsort(sizes(data.observations), stable=True))
+                key = sizes(data.observations) if sizes is not None else None
+                if key is not None and self.micro_batch_size is not None:
+                    data = _reorder(data, torch.argsort(key, stable=True))
                 n = len(data.advantages)
                 advantages = data.advantages
                 if self.normalize_advantage and n > 1:

@@ -1,0 +1,68 @@
+"""benchmarks/training_speed.py: runs on a tiny budget, old code (an exported commit) and new side
+by side, and prints one row per measurement (no timing is asserted)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("stable_baselines3")
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--sizes", "12/3", "--rollout", "64", "--rollouts", "2", "--n-envs", "2"]
+TINY += ["--batch-size", "32", "--micro-batch", "16", "--epochs", "1", "--hidden", "8"]
+TINY += ["--heads", "2"]
+
+
+def load():
+    spec = importlib.util.spec_from_file_location(
+        "training_speed", ROOT / "benchmarks/training_speed.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["training_speed"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_new_code_is_measured_in_each_precision(tmp_path, capsys):
+    bench = load()
+    out = tmp_path / "rows.json"
+    argv = [*TINY, "--models", "capam", "bigcam", "--no-old", "--json", str(out)]
+    assert bench.main([*argv, "--precision", "fp32", "bf16"]) == 0
+    printed = capsys.readouterr().out
+    rows = json.loads(out.read_text())
+    assert [(r["model"], r["code"]) for r in rows] == [
+        ("capam", "new, fp32"),
+        ("capam", "new, bf16"),
+        ("bigcam", "new, fp32"),
+        ("bigcam", "new, bf16"),
+    ]
+    assert all(r["collect"] > 0 and r["overall"] > 0 and r["update_s"] > 0 for r in rows)
+    assert "| capam | 12/3 | new, bf16 |" in printed
+
+
+def _has(ref: str) -> bool:
+    found = subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", ref], capture_output=True)
+    return found.returncode == 0
+
+
+@pytest.mark.skipif(not _has(load().OLD_REF), reason="the old commit is not in this clone")
+def test_the_old_commit_runs_beside_the_new_code(tmp_path):
+    bench = load()
+    out = tmp_path / "rows.json"
+    argv = [*TINY, "--models", "capam", "--precision", "fp32", "--json", str(out)]
+    assert bench.main(argv) == 0
+    rows = json.loads(out.read_text())
+    assert [r["code"] for r in rows] == [f"old ({bench.OLD_REF})", "new, fp32"]
+    assert all(r["overall"] > 0 for r in rows)
+
+
+def test_bad_sizes_are_refused():
+    with pytest.raises(SystemExit):
+        load().main(["--sizes", "50x"])
