@@ -67,7 +67,7 @@ _RELATIVE_TOLERANCE = 1e-9
 #: (2^k cases); any more are relaxed (counted as completable, forcing nothing).
 _MAX_LOOSE = 4
 #: Detour levels per carrying robot in the whole-trip test (cases grow as their product).
-_MAX_LEVELS = 2
+_MAX_LEVELS = 6
 
 Choice = tuple[int, int]  # (robot, action) of a decision with a choice
 
@@ -330,7 +330,11 @@ class _Bound:
         for k, (t, payload, _, cap, at_depot, _, out, _, round_ok, _) in enumerate(robots):
             start = starts[k]
             nearest = min(
-                (out[i] for i, d in zip(candidates, taus) if round_ok[i] and start + out[i] <= d),
+                (
+                    out[i]
+                    for i, d in zip(candidates, taus, strict=True)
+                    if round_ok[i] and start + out[i] <= d
+                ),
                 default=math.inf,
             )
             total += payload
@@ -352,7 +356,7 @@ class _Bound:
         # Tasks no robot can reach from the depot in time: only carried units can serve them.
         reachable = [
             any(rob[8][i] and starts[k] + rob[6][i] <= d for k, rob in enumerate(robots))
-            for i, d in zip(candidates, taus)
+            for i, d in zip(candidates, taus, strict=True)
         ]
         trips = None
         if bound == reserved + len(candidates) and bound - 1 <= floor:
@@ -421,8 +425,9 @@ class _Bound:
                     feasible = feasible and spare[k] >= 0
             if feasible:
                 count = len(taken) + relaxed
-                count += self._machine(robots, candidates, taus, needs, starts, late, spare,
-                                       delays, jobs)
+                count += self._machine(
+                    robots, candidates, taus, needs, starts, late, spare, delays, jobs
+                )
                 best = max(best, count)
         return best
 
@@ -484,7 +489,15 @@ class _Bound:
 
 #: What the bound reads of one active robot (see ``_Bound.__call__``).
 _Robot = tuple[
-    float, float, float, float, bool, list[float], list[float], list[float], list[bool],
+    float,
+    float,
+    float,
+    float,
+    bool,
+    list[float],
+    list[float],
+    list[float],
+    list[bool],
     list[float],
 ]
 
@@ -632,7 +645,12 @@ class _Trips:
                         lengths.append(-minus)
                         trips += 1
             margin = min(margin, sum(windows) * scale + self.eps_t - cost)
-            if margin >= 0.0 and fleet > 1 and trips > 1 and not _pack(lengths, windows, self.eps_t):
+            if (
+                margin >= 0.0
+                and fleet > 1
+                and trips > 1
+                and not _pack(lengths, windows, self.eps_t)
+            ):
                 return -math.inf
             if margin < stop:
                 return margin
@@ -644,9 +662,25 @@ def _pack(lengths: list[float], windows: list[float], eps: float) -> bool:
     among robots with these time windows (s): a robot's trips take twice their lengths but
     its longest may be its last, which only has to get there."""
     count = len(windows)
+    limit = [w * (1.0 + _RELATIVE_TOLERANCE) + eps for w in windows]
+    # First the greedy answer: each trip, longest first, to the robot with most room left.
     total = [0.0] * count
     longest = [0.0] * count
-    limit = [w * (1.0 + _RELATIVE_TOLERANCE) + eps for w in windows]
+    for g in lengths:
+        best, room = -1, -math.inf
+        for k in range(count):
+            left = limit[k] - 2.0 * (total[k] + g) + (longest[k] or g)
+            if left >= 0.0 and left > room:
+                best, room = k, left
+        if best < 0:
+            break
+        total[best] += g
+        longest[best] = longest[best] or g
+    else:
+        return True
+    # Otherwise every way of sharing them out (robots alike are tried once).
+    total = [0.0] * count
+    longest = [0.0] * count
 
     def place(i: int) -> bool:
         if i == len(lengths):

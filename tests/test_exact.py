@@ -7,13 +7,18 @@ each feasible task, forced moves go to the depot. Its maximum is the optimum by 
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import sys
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from mrta import exact
 from mrta.allocator import Allocator
 from mrta.cli import main
 from mrta.exact import MAX_TASKS, ExactResult, solve_exact, state_key, upper_bound
@@ -24,7 +29,7 @@ from mrta.testing import check_trace
 
 PROBLEM = CollectiveTransport()
 #: Short deadlines keep the exhaustive trees small (a few hundred to a few thousand nodes).
-TINY = {"deadline": (40.0, 220.0)}
+TINY: dict[str, Any] = {"deadline": (40.0, 220.0)}
 #: Enumerations larger than this are skipped (hypothesis) or must not be chosen (fixed seeds).
 ENUMERATION_LIMIT = 2500
 
@@ -66,10 +71,7 @@ def enumerate_optimum(
             child = state.copy()
             PROBLEM.step(child, robot, action)
             following = _advance(child)
-            if following is None:
-                value = int(child.completed().sum())
-            else:
-                value = visit(child, following)
+            value = int(child.completed().sum()) if following is None else visit(child, following)
             best = max(best, value)
         if check_bound:
             assert upper_bound(state) >= best, (state_key(state), best)
@@ -96,7 +98,20 @@ def _check_result(result: ExactResult, scenario: Scenario) -> None:
 
 #: (n_tasks, seed) of TINY scenarios whose enumeration stays under the limit, BiG-MRTA's
 #: result included where it is not optimal (the solver must find better).
-FIXED = [(1, 0), (2, 4), (2, 5), (3, 1), (3, 11), (4, 2), (4, 9), (4, 10), (5, 0), (5, 1), (5, 3), (5, 7)]
+FIXED = [
+    (1, 0),
+    (2, 4),
+    (2, 5),
+    (3, 1),
+    (3, 11),
+    (4, 2),
+    (4, 9),
+    (4, 10),
+    (5, 0),
+    (5, 1),
+    (5, 3),
+    (5, 7),
+]
 
 
 @pytest.mark.parametrize(("n_tasks", "seed"), FIXED)
@@ -208,10 +223,7 @@ def _mirrored() -> Scenario:
 @pytest.mark.parametrize("seed", [None, 0, 1, 2])
 def test_decision_points_with_one_key_have_one_future(seed):
     """The transposition table may reuse a result only for states with the same future."""
-    if seed is None:
-        scenario = _mirrored()
-    else:
-        scenario = generate_scenario(4, 2, seed=seed, **TINY)
+    scenario = _mirrored() if seed is None else generate_scenario(4, 2, seed=seed, **TINY)
     values: dict[bytes, set[int]] = {}
     optimum = enumerate_optimum(scenario, values=values)
     assert all(len(seen) == 1 for seen in values.values())
@@ -225,6 +237,7 @@ def test_the_mirrored_scenario_meets_the_same_robots_with_different_work_left():
     for first in (1, 2):
         state = problem.reset(scenario)
         robot = _advance(state)
+        assert robot == 0
         problem.step(state, robot, first)
         robot = _advance(state)  # at task `first`, with its payload used up: forced home
         assert robot is not None
@@ -279,7 +292,7 @@ def test_releases_and_failures_are_refused(options, field):
 
 def test_another_problem_is_refused():
     scenario = generate_scenario(4, 2, seed=0, problem="other-problem")
-    with pytest.raises(ValueError, match="^problem: 'other-problem'"):
+    with pytest.raises(ValueError, match=r"^problem: 'other-problem'"):
         solve_exact(scenario)
 
 
@@ -330,3 +343,40 @@ def test_cli_solve_errors_are_one_line(tmp_path, capsys):
     assert len(err.strip().splitlines()) == 1
     assert main(["solve", str(big)]) == 2
     assert "--exact" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("seed", [1, 5, 9])
+def test_the_bound_changes_the_work_never_the_optimum(seed, monkeypatch):
+    """Larger trees than the enumeration takes: the same search with the bound replaced by the
+    trivial one (every task may still complete) must find the same optimum."""
+    scenario = generate_scenario(5, 2, seed=seed, deadline=(100.0, 350.0))
+    expected = solve_exact(scenario)
+    assert expected.proven
+
+    def trivial(self, state, floor=-1, *, slack=False):
+        self.slack = -np.inf
+        return self.n_tasks
+
+    monkeypatch.setattr(exact._Bound, "__call__", trivial)
+    plain = solve_exact(scenario)
+    assert plain.proven
+    assert plain.completion_rate == expected.completion_rate
+    assert plain.nodes > expected.nodes
+
+
+def test_the_benchmark_script_prints_its_table(capsys):
+    spec = importlib.util.spec_from_file_location(
+        "exact_benchmark", Path(__file__).resolve().parents[1] / "benchmarks" / "exact.py"
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["exact_benchmark"] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    assert module.main(["--sizes", "4/2", "--seeds", "2", "--details"]) == 0
+    out = capsys.readouterr().out
+    assert "4/2 seed 0: optimum" in out and "4/2 seed 1: optimum" in out
+    row = next(line for line in out.splitlines() if line.startswith("| 4/2 |"))
+    assert row.split("|")[2].strip() == "2"  # scenarios
+    assert row.split("|")[3].strip() == "2"  # proven
+    with pytest.raises(SystemExit):
+        module.main(["--sizes", "4/0"])

@@ -80,8 +80,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"scenario         {n_t} tasks, {scenario.n_robots} robots")
     print(f"completion rate  {result.completion_rate:.4f} ({done}/{n_t} tasks), {verdict}")
     print(
-        f"BiG-MRTA         {result.start_rate:.4f} "
-        f"({round(result.start_rate * n_t)}/{n_t} tasks)"
+        f"BiG-MRTA         {result.start_rate:.4f} ({round(result.start_rate * n_t)}/{n_t} tasks)"
     )
     print(f"nodes            {result.nodes}")
     print(f"wall time        {result.seconds:.3f} s")
