@@ -10,12 +10,16 @@ of a robot that has a choice branches over the depot (a wait when the robot is a
 which can be optimal) and each task feasible for it; forced moves (nothing feasible: the depot)
 do not branch. A branch copies the state (``State.copy()``, O(N_R N_T)). What prunes it:
 
-- **The incumbent** starts as BiG-MRTA's episode, and the branches of every decision are
-  tried in BiG-MRTA's order of preference (its matched action, then the other feasible tasks
-  by decreasing expert weight, then the depot), so that good solutions come first.
+- **The incumbent** starts as BiG-MRTA's episode.
 - **An upper bound** on the tasks any continuation can complete (see :func:`upper_bound`); a
   subtree whose bound does not beat the incumbent is cut. When the bound equals the tasks
   already fully reserved, the subtree's value is known exactly and it is not expanded either.
+- **Good solutions first.** Every branch is played to its next choice and bounded before any
+  is searched; they are searched by decreasing bound, then by how much time the bound's
+  whole-trip test has to spare (a measure of how comfortably every task may still complete),
+  then in BiG-MRTA's order of preference (its matched action, the other feasible tasks by
+  decreasing expert weight, the depot). Measured (docs/optimality.md): ordering by the spare
+  time needs half the nodes of BiG-MRTA's order alone where the optimum beats BiG-MRTA.
 - **A transposition table**: two states with the same robots (destination, arrival time,
   range and payload left, retired or not) and the same unreserved demand have the same future
   (see :func:`state_key`); the table keeps the best upper bound proven for each.
@@ -223,7 +227,6 @@ class _Bound:
         self.n_tasks = scenario.n_tasks
         self.deadline = scenario.deadline
         self.capacity = scenario.robot_capacity.astype(np.float64)
-        self.dist = dist
         self.home = dist[1:, DEPOT]  # d(i, depot), km
         self.trip = dist[:, 1:] + self.home[None, :]  # d(p, i) + d(i, depot), km
         self.travel = dist[None, :, :] / speed[:, None, None]  # (N_R, N+1, N+1), s
@@ -236,10 +239,6 @@ class _Bound:
         # full range (any trip depot -> ... -> i -> ... -> depot is at least that long).
         self.round_ok = 2.0 * self.home[None, :] <= full_range[:, None] + self.eps_r
         self.cycle = np.where(self.round_ok, 2.0 * self.out, np.inf)  # i -> depot -> i, s
-        # The cheapest time per unit brought to task i from the depot by any robot (test 4).
-        rate = np.where(self.round_ok, 2.0 * self.out / self.capacity[:, None], np.inf)
-        best_rate = rate.min(axis=0)
-        self.rate = np.where(np.isfinite(best_rate), best_rate, 0.0)  # s per unit
         self.slack = -math.inf  # see __call__
         # The same tables as Python lists, what __call__ reads.
         self.tau_list = self.tau.tolist()
@@ -250,7 +249,6 @@ class _Bound:
         self.cycle_list = self.cycle.tolist()
         self.round_list = self.round_ok.tolist()
         self.trip_list = self.trip.tolist()
-        self.rate_list = self.rate.tolist()
 
     def __call__(self, state: State, floor: int = -1, *, slack: bool = False) -> int:
         """The bound of ``state`` (see the class). With ``slack``, ``self.slack`` is left set
@@ -715,30 +713,53 @@ def _visits(slack: float, cycle: float) -> float:
 def upper_bound(state: State) -> int:
     """An upper bound on the tasks any continuation of ``state`` completes (plain MRTA-CT).
 
-    It is the tasks fully reserved so far (they complete: docs/problem.md, 1.5) plus the
-    largest number of the other tasks that pass both tests below. Why it is valid, robot by
-    robot (r at its destination p, arriving at t with range R and payload c left; capacity C,
-    full range R_max):
+    It is the tasks fully reserved so far (they complete: docs/problem.md, 1.5) plus the most
+    of the other tasks that can pass four tests. What they rest on, for a robot r at its
+    destination p, arriving at t with range R and payload c left (capacity C, full range
+    R_max, speed v; d the distances):
 
-    - *Time.* By the triangle inequality a direct trip is the fastest way to a task: any future
-      visit of r to task i arrives no earlier than t + d(p, i) / v if it does not pass the
-      depot first, and no earlier than t + (d(p, 0) + d(0, i)) / v if it does (waiting only
-      delays). Two visits of r to i with units brought each time need a reload between them:
-      a visit reserves min(payload, unreserved), so it either empties the robot or fully
-      reserves the task; so they are at least 2 d(0, i) / v apart.
-    - *Range.* A visit with no depot before it needs d(p, i) + d(i, 0) <= R (the way there and
-      home, triangle inequality again); a visit from the depot needs 2 d(0, i) <= R_max.
-    - *Load.* The first visit brings at most c (without a depot before it) or C, every later
-      one at most C.
+    - *Direct trips are fastest.* By the triangle inequality, any future visit of r to task i
+      lands no earlier than t + d(p, i) / v if r does not pass the depot first, and no earlier
+      than t + (d(p, 0) + d(0, i)) / v if it does (waiting only delays). A trip from the depot
+      through task j and back lasts at least 2 d(0, j) / v.
+    - *Range.* A visit with no depot before it needs d(p, i) + d(i, 0) <= R (there and home);
+      a visit on a trip from the depot needs 2 d(0, i) <= R_max.
+    - *Load.* Units carried now (c) are all r has before its next depot visit; every trip from
+      the depot carries at most C. A visit reserves min(payload, unreserved), so two visits of
+      r to i that both bring units have a reload in between.
+    - A task completes only if its whole unreserved demand is reserved by visits that land by
+      its deadline (docs/problem.md, 1.3).
 
-    So (1) the units r alone can still bring to i are bounded by counting the visits that land
-    by the deadline, and a task to which all robots together cannot bring its unreserved demand
-    cannot complete. (2) All the units the robots can still reserve are at most what they carry
-    now plus C per trip from the depot that can reach a task by the last deadline (trips start
-    no earlier than the robot's next depot visit and are at least two depot-to-nearest-task
-    legs apart); the tasks completed must fit in that total, so at most as many as the smallest
-    unreserved demands that add up to no more than it. Every time and range comparison allows a
-    relative 1e-9, so rounding in the simulator's float sums never makes the bound too small.
+    The tests, each a necessary condition on the set S of tasks that complete:
+
+    1. *Reach.* Counting the visits each robot alone could still make to task i by its
+       deadline, the units all robots together could bring must cover its demand.
+    2. *Units.* The units S needs are at most what the robots carry plus C per trip from the
+       depot that can still reach a task by the last deadline (those trips start at the next
+       depot visit and are at least two depot-to-nearest-task legs apart): S holds at most as
+       many tasks as the smallest demands that fit in that total.
+    3. *Whole trips* (when only "every remaining task completes" would beat the value to beat;
+       also "all but one"). For the tasks due by tau, the farthest first, the units of the k
+       farthest, less what carried units can cover of them, need n_k = ceil(units / C) trips
+       from the depot, each at least a round trip to the k-th farthest: the i-th longest trip
+       lasts at least some g_i. A robot's trips follow one another from its next depot visit
+       (b_r) on, and only its last trip due by tau need not come back, so the trips it makes
+       satisfy 2 sum(g) - max(g) <= tau - b_r: the g_i must be shared out among the robots so
+       (checked exactly, over every way of sharing). A robot that takes carried units to tasks
+       reaches the depot later by at least the detour of the farthest-off of them: the cases
+       "keeps its units" and "detour in [L_j, L_j+1), covering only tasks of detour < L_j+1"
+       are enumerated for each robot that carries units, and S fails only if every case does.
+    4. *Time on one machine.* Charging a unit brought to task i from the depot 2 d(0, i) /
+       (v C) (a trip lasts at least that per unit it carries), the tasks of S due by tau need
+       no more time than the robots have from their next depot visits to tau, plus one one-way
+       leg each and what carried units save (less the detour they cost); the largest such S,
+       over these nested deadline constraints, is Moore-Hodgson's maximum of on-time jobs. A
+       task no robot can reach from the depot in time gets only carried units: when one robot
+       alone can bring them, that robot's return is delayed (the cases are enumerated).
+
+    Every time and range comparison allows a relative 1e-9, so rounding in the simulator's float
+    sums (which may break the triangle inequality in the last digit) never makes the bound too
+    small. tests/test_exact.py checks it against exhaustive enumeration at every decision point.
     """
     return _Bound(state.scenario)(state)
 

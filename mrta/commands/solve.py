@@ -12,12 +12,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from mrta.commands._options import positive_float, positive_int
 from mrta.exact import MAX_ROBOTS, MAX_TASKS, solve_exact
 from mrta.files import check_writable
 from mrta.scenario import Scenario
+
+#: Above this many tasks a search with no limit may take minutes or far longer (measured:
+#: docs/optimality.md): the command says so and suggests --time-limit.
+NOTE_TASKS = 8
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -60,6 +65,13 @@ def run(args: argparse.Namespace) -> int:
     if args.trace is not None:
         check_writable(args.trace)  # fail now, not after the search
     scenario = Scenario.load(args.scenario)
+    if scenario.n_tasks > NOTE_TASKS and args.time_limit is None and args.max_nodes is None:
+        print(
+            f"mrta solve: note: {scenario.n_tasks} tasks can take minutes or hours to prove "
+            f"({NOTE_TASKS} tasks x 2 robots: seconds); --time-limit S stops with the best "
+            "found and a proven upper bound",
+            file=sys.stderr,
+        )
     result = solve_exact(scenario, time_limit=args.time_limit, max_nodes=args.max_nodes)
     if args.trace is not None:
         result.episode.save_trace(args.trace)
