@@ -76,6 +76,9 @@ class CollectiveTransportEnv(gym.Env):
             ``generate_scenario(n_tasks, n_robots, **generator)`` (a mixture of sizes and
             variants, :class:`mrta.rl.mix.ScenarioMix`); its scenarios must fit ``max_tasks``
             and ``max_robots``.
+        problem: the registered Problem to play (default ``collective-transport``). The
+            observation reads MRTA Collective Transport's state, so only a Problem whose state
+            is a ``TransportState`` is accepted (ValueError otherwise, naming it).
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 - Gymnasium's own attribute
@@ -91,6 +94,7 @@ class CollectiveTransportEnv(gym.Env):
         generator: dict[str, Any] | None = None,
         observation: str = "v0",
         sampler: Callable[[np.random.Generator], Scenario] | None = None,
+        problem: str = "collective-transport",
     ) -> None:
         if observation not in OBSERVATIONS:
             raise ValueError(
@@ -115,12 +119,25 @@ class CollectiveTransportEnv(gym.Env):
             )
         self.generator = dict(generator or {})
         self.sampler = sampler
-        self.problem = CollectiveTransport()
+        self.problem = self._transport_problem(problem)
         self.state: State | None = None
         self._next_scenario = 0
         t, r = self.max_tasks, self.max_robots
         self.observation_space = observation_space(t, r, observation)
         self.action_space = spaces.Discrete(1 + t)
+
+    @staticmethod
+    def _transport_problem(name: str) -> CollectiveTransport:
+        """The registered Problem ``name``, if the observation can read its states."""
+        from mrta import plugins
+
+        problem = plugins.create("problem", name)
+        if not isinstance(problem, CollectiveTransport):
+            raise ValueError(
+                f"problem: {name!r} is not collective transport (or a subclass of it): this "
+                "env's observation reads MRTA Collective Transport's state"
+            )
+        return problem
 
     # ---- Gymnasium API -----------------------------------------------------------------
     def reset(

@@ -55,7 +55,15 @@ from mrta.problems.collective_transport import State
 from mrta.scenario import DEFAULT_PROBLEM, Scenario
 from mrta.simulate import Episode, run_episode
 
-__all__ = ["MAX_ROBOTS", "MAX_TASKS", "ExactResult", "solve_exact", "state_key", "upper_bound"]
+__all__ = [
+    "MAX_ROBOTS",
+    "MAX_TASKS",
+    "ExactResult",
+    "check_solvable",
+    "solve_exact",
+    "state_key",
+    "upper_bound",
+]
 
 #: The largest scenarios ``solve_exact`` accepts (the size rule, checked up front): beyond them
 #: the tree is far too large to search within any reasonable time (docs/optimality.md).
@@ -357,19 +365,24 @@ class _Bound:
             for i, d in zip(candidates, taus, strict=True)
         ]
         trips = None
-        if bound == reserved + len(candidates) and bound - 1 <= floor:
-            # 3. Only "every candidate completes" beats ``floor``: check it with whole trips.
+        count = len(candidates)
+        if bound == reserved + count and bound - 2 <= floor:
+            # 3. Only "every candidate completes" (or "all but one") beats ``floor``: check
+            #    it with whole trips.
             trips = _Trips(self, robots, candidates, taus, needs, starts, reachable, direct_ok)
-            if not trips.all_fit(range(len(candidates))):
-                if bound - 2 > floor:
+            if not trips.all_fit(range(count)):
+                bound -= 1
+                if bound <= floor:
+                    return bound
+                if not any(
+                    trips.all_fit([m for m in range(count) if m != drop]) for drop in range(count)
+                ):
                     return bound - 1
-                for drop in range(len(candidates)):  # every candidate but one?
-                    if trips.all_fit([m for m in range(len(candidates)) if m != drop]):
-                        return bound - 1
-                return bound - 2
         # 4. Time, as a single machine: Moore-Hodgson's maximum on-time jobs.
-        bound = reserved + min(
-            fits, self._time(robots, candidates, taus, needs, starts, reachable, direct_ok)
+        bound = min(
+            bound,
+            reserved
+            + min(fits, self._time(robots, candidates, taus, needs, starts, reachable, direct_ok)),
         )
         if slack and bound > floor:
             if trips is None:
@@ -894,7 +907,11 @@ def solve_exact(
             failures; a limit is not a positive number.
     """
     check_solvable(scenario)
-    if time_limit is not None and not (isinstance(time_limit, (int, float)) and time_limit > 0):
+    if time_limit is not None and (
+        isinstance(time_limit, bool)
+        or not isinstance(time_limit, (int, float))
+        or not time_limit > 0
+    ):
         raise ValueError(f"time_limit: {time_limit!r} must be a number of seconds > 0")
     if max_nodes is not None and (
         isinstance(max_nodes, bool) or not isinstance(max_nodes, int) or max_nodes < 1

@@ -301,6 +301,7 @@ def test_another_problem_is_refused():
     [
         ({"time_limit": 0}, "time_limit"),
         ({"time_limit": float("nan")}, "time_limit"),
+        ({"time_limit": True}, "time_limit"),
         ({"max_nodes": 0}, "max_nodes"),
         ({"max_nodes": 2.5}, "max_nodes"),
         ({"max_nodes": True}, "max_nodes"),
@@ -380,3 +381,13 @@ def test_the_benchmark_script_prints_its_table(capsys):
     assert row.split("|")[3].strip() == "2"  # proven
     with pytest.raises(SystemExit):
         module.main(["--sizes", "4/0"])
+
+
+def test_cli_solve_notes_that_larger_scenarios_may_take_long(tmp_path, capsys):
+    path = generate_scenario(9, 3, seed=0).save(tmp_path / "nine.json")
+    assert main(["solve", "--exact", str(path), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "mrta solve: note: 9 tasks can take minutes" in captured.err
+    assert json.loads(captured.out)["tasks"] == 9
+    assert main(["solve", "--exact", str(path), "--time-limit", "30", "--json"]) == 0
+    assert capsys.readouterr().err == ""

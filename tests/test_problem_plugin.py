@@ -124,3 +124,46 @@ def test_a_second_problem_runs_through_the_benchmark(with_one_shot, tmp_path):
     result = run_benchmark(config, echo=lambda _: None)
     assert [float(r["completion_rate"]) for r in result.rows] == [0.4, 0.4, 0.4]
     assert "problem one-shot: tests 0" in result.rows[0]["plugins"]
+
+
+def test_the_cli_and_the_env_take_the_problem(with_one_shot, tmp_path, capsys):
+    import json
+
+    from mrta.cli import main
+    from mrta.env import CollectiveTransportEnv
+
+    code = main(
+        [
+            "run",
+            "--problem",
+            "one-shot",
+            "--allocator",
+            "feasrnd",
+            "--tasks",
+            "10",
+            "--robots",
+            "4",
+            "--json",
+        ]
+    )
+    assert code == 0 and json.loads(capsys.readouterr().out)["completion_rate"] == 0.4
+    main(
+        [
+            "generate",
+            "--problem",
+            "one-shot",
+            "--tasks",
+            "10",
+            "--robots",
+            "4",
+            "--out",
+            str(tmp_path / "g"),
+        ]
+    )
+    (path,) = (tmp_path / "g").glob("*.json")
+    assert json.loads(path.read_text())["problem"] == "one-shot"
+    assert main(["run", "--scenario", str(path), "--problem", "other"]) == 2
+    assert "is a 'one-shot' scenario" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="'one-shot' is not collective transport"):
+        CollectiveTransportEnv(10, 2, problem="one-shot")
+    assert CollectiveTransportEnv(10, 2, problem="collective-transport").problem.name

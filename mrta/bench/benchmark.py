@@ -75,9 +75,14 @@ RESUME_SETTINGS = (
     "plugins",
     "suite",
     "files",
+    "problem",
 )
 #: What a run.json written before a setting existed means by its absence.
-SETTING_DEFAULTS: dict[str, Any] = {"suite": "paper", "files": []}
+SETTING_DEFAULTS: dict[str, Any] = {
+    "suite": "paper",
+    "files": [],
+    "problem": "collective-transport",
+}
 #: The files a benchmark writes in its output folder (``overwrite`` removes them first).
 OUTPUT_FILES = (
     "results.csv",
@@ -109,6 +114,8 @@ class BenchmarkConfig:
             ``mixed-fleet``, ``dynamic``, ``faults``, ``all-variants``.
         files: folders of scenario files to play instead of generated sets, one group per
             folder (sizes, count, suite and seed do not apply).
+        problem: the registered Problem the generated scenarios name (their files carry it;
+            files of ``files`` name their own).
         count: scenarios per size (paper: 100).
         allocators: names to run; None = every installed incentive and policy (built-ins
             first), skipping (with a warning) those that cannot be built. A named one that
@@ -135,6 +142,7 @@ class BenchmarkConfig:
     count: int = PAPER_COUNT
     suite: str = "paper"
     files: Sequence[Path] = ()
+    problem: str = "collective-transport"
     allocators: Sequence[str] | None = None
     options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     scenarios: Path = Path("results/scenarios")
@@ -293,6 +301,7 @@ def run_settings(
         "episode_timeout_s": config.episode_timeout,
         "suite": config.suite,
         "files": [str(Path(f).resolve()) for f in config.files],
+        "problem": config.problem,
     }
 
 
@@ -461,11 +470,15 @@ def run_benchmark(
     jobs: list[Job] = []
     order: dict[tuple[int, int, int], Job] = {}
     folder = Path(config.scenarios) / chosen.folder
+    generator = dict(chosen.generator)
+    if config.problem != "collective-transport":
+        generator["problem"] = config.problem
+        folder = folder / config.problem  # never mixed with another problem's files
     for i, size in enumerate(sizes):
         members = (
             groups[i][1]
             if groups
-            else scenario_set(folder, size, config.count, config.seed, **chosen.generator)
+            else scenario_set(folder, size, config.count, config.seed, **generator)
         )
         for ref, scenario in members:
             data = scenario.to_dict()

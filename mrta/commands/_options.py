@@ -118,6 +118,13 @@ def add_generator_options(parser: argparse.ArgumentParser) -> None:
         default=1.0,
         help="side of the square holding depot and tasks, km (default 1)",
     )
+    g.add_argument(
+        "--problem",
+        default="collective-transport",
+        metavar="NAME",
+        help="the registered Problem that plays the scenario (default collective-transport; "
+        "see mrta plugins)",
+    )
     v = parser.add_argument_group(
         "variants (scenario format 2; docs/problem.md, section 3)",
         "Drawn after the depot and tasks: the same seed gives the plain scenario's tasks.",
@@ -175,6 +182,8 @@ def generator_kwargs(args: argparse.Namespace) -> dict[str, Any]:
         "deadline": tuple(args.deadline),
         "area": args.area,
     }
+    if getattr(args, "problem", "collective-transport") != "collective-transport":
+        kwargs["problem"] = args.problem
     if getattr(args, "release_fraction", 0.0):
         kwargs["release_fraction"] = args.release_fraction
         kwargs["release_window"] = tuple(args.release_window)

@@ -65,6 +65,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "that fail, all three)",
     )
     p.add_argument(
+        "--problem",
+        default="collective-transport",
+        metavar="NAME",
+        help="the registered Problem the generated scenarios name (default collective-transport)",
+    )
+    p.add_argument(
         "--files",
         type=Path,
         nargs="+",
@@ -180,6 +186,7 @@ def run(args: argparse.Namespace) -> int:
         count=count,
         suite=chosen.name,
         files=tuple(args.files or ()),
+        problem=args.problem,
         allocators=args.allocators,
         options=options,
         scenarios=args.scenarios,

@@ -76,6 +76,11 @@ def run(args: argparse.Namespace) -> int:
         check_writable(args.trace)  # fail now, not after the episode
     if args.scenario is not None:
         scenario = Scenario.load(args.scenario)
+        if args.problem not in ("collective-transport", scenario.problem):
+            raise ValueError(
+                f"--problem: {args.problem!r}, but {args.scenario} is a {scenario.problem!r} "
+                "scenario (its file names its problem)"
+            )
     else:
         scenario = generate_scenario(args.tasks, args.robots, args.seed, **generator_kwargs(args))
     options = allocator_options(args)

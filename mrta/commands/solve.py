@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from mrta.commands._options import positive_float, positive_int
-from mrta.exact import MAX_ROBOTS, MAX_TASKS, solve_exact
+from mrta.exact import MAX_ROBOTS, MAX_TASKS, check_solvable, solve_exact
 from mrta.files import check_writable
 from mrta.scenario import Scenario
 
@@ -65,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
     if args.trace is not None:
         check_writable(args.trace)  # fail now, not after the search
     scenario = Scenario.load(args.scenario)
+    check_solvable(scenario)  # refused up front: before any note
     if scenario.n_tasks > NOTE_TASKS and args.time_limit is None and args.max_nodes is None:
         print(
             f"mrta solve: note: {scenario.n_tasks} tasks can take minutes or hours to prove "
