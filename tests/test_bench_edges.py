@@ -127,6 +127,7 @@ def _config(tmp_path, allocators, **changes) -> BenchmarkConfig:
 def test_first_ctrl_c_lets_the_running_episode_finish_then_stops(test_policies, tmp_path):
     lines = []
     config = _config(tmp_path, ["feasrnd", "interrupt-once"], count=3)
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN when started in the background
     with pytest.raises(BenchmarkInterrupted) as info:
         run_benchmark(config, echo=lines.append)
     # scenario 0 (both), scenario 1 (both: the interrupted episode finished), not scenario 2
@@ -140,7 +141,7 @@ def test_first_ctrl_c_lets_the_running_episode_finish_then_stops(test_policies, 
     ]
     assert {r["status"] for r in rows} == {"ok"}
     assert any("waiting for 1 running episode" in line for line in lines)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    assert signal.getsignal(signal.SIGINT) is before  # the handler is restored
     config.resume = True
     assert run_benchmark(config, echo=lines.append).episodes_run == 2
 
