@@ -193,6 +193,21 @@ def generator_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     return kwargs
 
 
+def add_option_argument(parser: argparse.ArgumentParser, example: str) -> None:
+    """``--option NAME.KEY=VALUE`` (repeatable, gathered in ``args.options``), as ``mrta run``
+    and ``mrta benchmark`` take it; ``example`` ends the help text."""
+    parser.add_argument(
+        "--option",
+        action="append",
+        type=plugin_option,
+        default=[],
+        dest="options",
+        metavar="ALLOCATOR.KEY=VALUE",
+        help="an option of an allocator, checked against the options its plugin declares "
+        f"(types and allowed values; booleans true/false), e.g. {example}; repeatable",
+    )
+
+
 def plugin_option(text: str) -> tuple[str, str, str]:
     """``NAME.KEY=VALUE`` -> (name, key, value text); an argparse error otherwise.
 

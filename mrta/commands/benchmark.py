@@ -9,9 +9,9 @@ from pathlib import Path
 from typing import Any
 
 from mrta.commands._options import (
+    add_option_argument,
     group_plugin_options,
     nonnegative_int,
-    plugin_option,
     positive_float,
     positive_int,
     typed_plugin_options,
@@ -88,17 +88,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="allocators to run (default: every installed incentive and policy; "
         "those that cannot be built are skipped with a warning)",
     )
-    p.add_argument(
-        "--option",
-        action="append",
-        type=plugin_option,
-        default=[],
-        dest="options",
-        metavar="ALLOCATOR.KEY=VALUE",
-        help="an option of one allocator, checked against the options its plugin declares "
-        "(types and allowed values; booleans true/false), e.g. "
-        "bigcam.checkpoint=runs/bigcam/model.pt; repeatable",
-    )
+    add_option_argument(p, "bigcam.checkpoint=runs/bigcam/model.pt")
     p.add_argument(
         "--scenarios",
         type=Path,

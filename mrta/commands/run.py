@@ -10,9 +10,9 @@ from typing import Any
 from mrta.allocator import Allocator
 from mrta.commands._options import (
     add_generator_options,
+    add_option_argument,
     generator_kwargs,
     group_plugin_options,
-    plugin_option,
     typed_plugin_options,
 )
 from mrta.files import check_writable
@@ -29,17 +29,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--allocator", default="bigmrta", help="allocator name (see mrta plugins)")
     p.add_argument("--matcher", default="hungarian", help="matcher of an incentive allocator")
     p.add_argument("--checkpoint", default=None, help="checkpoint of a learned allocator")
-    p.add_argument(
-        "--option",
-        action="append",
-        type=plugin_option,
-        default=[],
-        dest="options",
-        metavar="ALLOCATOR.KEY=VALUE",
-        help="an option of the allocator, checked against the options its plugin declares "
-        "(types and allowed values; booleans true/false), as in mrta benchmark, e.g. "
-        "routes.solution=C201R0.25.sol or bigmrta.alpha=deadline; repeatable",
-    )
+    add_option_argument(p, "routes.solution=C201R0.25.sol or bigmrta.alpha=deadline")
     p.add_argument("--scenario", type=Path, default=None, help="scenario file (else generated)")
     p.add_argument("--trace", type=Path, default=None, help="write the trace here (JSON)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
