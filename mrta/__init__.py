@@ -11,7 +11,15 @@ Importing mrta also registers the Gymnasium environments ``mrta/CollectiveTransp
 import importlib.metadata
 
 from mrta.allocator import Allocator, PluginError
-from mrta.interfaces import DEPOT, IncentiveModel, Matcher, Policy, Problem
+from mrta.interfaces import (
+    DEPOT,
+    DecisionState,
+    IncentiveModel,
+    Matcher,
+    Policy,
+    Problem,
+    TransportState,
+)
 from mrta.problems.collective_transport import CollectiveTransport, State
 from mrta.scenario import Scenario, generate_scenario
 from mrta.simulate import Episode, load_trace, run_episode
@@ -25,6 +33,7 @@ __all__ = [
     "DEPOT",
     "Allocator",
     "CollectiveTransport",
+    "DecisionState",
     "Episode",
     "IncentiveModel",
     "Matcher",
@@ -33,6 +42,7 @@ __all__ = [
     "Problem",
     "Scenario",
     "State",
+    "TransportState",
     "generate_scenario",
     "load_trace",
     "run_episode",
