@@ -538,13 +538,13 @@ class CollectiveTransport(Problem[State]):
         if not state._released[task]:
             return "the task is not released yet"
         if state._unreserved[task] <= 0:
-            return "its demand is fully reserved"
+            return "its demand is already reserved"
         if state._payload[robot] <= 0:
             return "the robot's payload is empty"
         if state._arrival[robot, task] > state.scenario.deadline[task]:
             return (
-                f"arrival {state._arrival[robot, task]:.3f} s is after the deadline "
-                f"{state.scenario.deadline[task]:.3f} s"
+                f"it would arrive at {state._arrival[robot, task]:.6g} s, after its deadline "
+                f"{state.scenario.deadline[task]:.6g} s"
             )
         return (
             f"the trip there and home needs "

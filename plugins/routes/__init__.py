@@ -40,6 +40,7 @@ import numpy as np
 from mrta.hookspecs import Register, hookimpl
 from mrta.instances import check_routes, read_routes
 from mrta.interfaces import DEPOT, Policy, TransportState
+from mrta.problems.collective_transport import CollectiveTransport
 
 
 class RoutePlan(Policy[TransportState]):
@@ -165,18 +166,13 @@ class RoutePlan(Policy[TransportState]):
         warnings.warn(f"routes: {where} is skipped ({why})", RuntimeWarning, stacklevel=2)
 
 
+#: The rules whose explanations the replayer reports (routes plays collective transport only).
+_RULES = CollectiveTransport()
+
+
 def _why(state: TransportState, robot: int, task: int) -> str:
-    """Why task ``task`` (0-based) is infeasible for ``robot`` now (what the state shows)."""
-    if state.task_unreserved[task] <= 0:
-        return "its demand is already reserved"
-    if state.arrival[robot, task] > state.deadline[task]:
-        return (
-            f"it would arrive at {state.arrival[robot, task]:.6g}, after its deadline "
-            f"{state.deadline[task]:.6g}"
-        )
-    if state.range_margin[robot, task] < 0:
-        return "the trip there and home exceeds the range left"
-    return "the feasibility mask is False"
+    """Why task ``task`` (0-based) is infeasible for ``robot`` now: the Problem's own reason."""
+    return _RULES.why_infeasible(state, robot, task + 1)  # type: ignore[arg-type]
 
 
 @hookimpl
