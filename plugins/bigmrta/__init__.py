@@ -24,6 +24,7 @@ from typing import Literal
 
 import numpy as np
 
+from mrta.features import horizon
 from mrta.hookspecs import Register, hookimpl
 from mrta.interfaces import IncentiveModel, TransportState
 
@@ -60,8 +61,6 @@ class ExpertIncentive(IncentiveModel[TransportState]):
         if not np.isfinite(alpha) or alpha <= 0:
             raise ValueError(f"alpha: {alpha!r} s must be a finite number > 0")
         self.alpha = alpha
-        self._scale = alpha  # alpha="deadline": the latest deadline of _scale_of, s
-        self._scale_of: weakref.ref[object] | None = None  # the scenario of the cached scale
         self._buf: np.ndarray | None = None
         self._margin: np.ndarray | None = None
         self._view: np.ndarray | None = None  # the read-only view of _buf handed out
@@ -75,20 +74,11 @@ class ExpertIncentive(IncentiveModel[TransportState]):
         return f"ExpertIncentive(alpha={alpha!r})"
 
     def _deadline_scale(self, state: TransportState) -> float:
-        """The latest deadline among the tasks released by now, s (``alpha="deadline"``)."""
-        scenario = state.scenario
-        if getattr(scenario, "release", None) is None:  # every task known: once per scenario
-            if self._scale_of is None or self._scale_of() is not scenario:
-                self._scale = float(np.max(state.deadline))
-                try:
-                    self._scale_of = weakref.ref(scenario)
-                except TypeError:
-                    self._scale_of = None
-            return self._scale
-        released = state.task_released
-        if not released.any():
+        """The latest deadline among the tasks released by now, s (``alpha="deadline"``):
+        :func:`mrta.features.horizon`, the scale the v1 observation uses too."""
+        if not state.task_released.any():
             return self.alpha  # nothing released: no edge, any scale gives the same weights
-        return float(np.max(state.deadline, where=released, initial=0.0))
+        return horizon(state)
 
     def weights(self, state: TransportState) -> np.ndarray:
         """(N_R, N_T) expert weights; 0 on infeasible edges (preallocated, incremental)."""
