@@ -36,6 +36,16 @@ def nonnegative_int(text: str) -> int:
     return value
 
 
+def size(text: str) -> Any:
+    """An ``NTxNR`` size (``50x6``) for argparse."""
+    from mrta.bench.grid import Size
+
+    try:
+        return Size.parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _float(text: str) -> float:
     try:
         return float(text)

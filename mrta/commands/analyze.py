@@ -1,16 +1,18 @@
-"""``mrta analyze sinkhorn``: learned vs expert bigraph weights over training checkpoints."""
+"""``mrta analyze sinkhorn``: learned vs expert bigraph weights over training checkpoints;
+``mrta analyze validate``: choose a learned model's checkpoint on validation scenarios."""
 
 from __future__ import annotations
 
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
-from mrta.commands._options import nonnegative_int, positive_float, positive_int
+from mrta.commands._options import nonnegative_int, positive_float, positive_int, size
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("analyze", help="analyses of allocators (sinkhorn)")
+    p = sub.add_parser("analyze", help="analyses of allocators (sinkhorn, validate)")
     inner = p.add_subparsers(dest="analysis", metavar="ANALYSIS", required=True)
     s = inner.add_parser(
         "sinkhorn",
@@ -49,6 +51,127 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument("--no-progress", action="store_true")
     s.set_defaults(func=run)
+    add_validate_parser(inner)
+
+
+def add_validate_parser(inner: argparse._SubParsersAction) -> None:
+    from mrta.analysis.validate import SEED, TEST_SEEDS
+    from mrta.bench.suites import SUITES
+
+    v = inner.add_parser(
+        "validate",
+        help="choose a learned model's checkpoint on validation scenarios",
+        description="Play every candidate checkpoint (a training run's milestones and latest "
+        "model.pt, or the files given) and a reference allocator on the same validation "
+        f"scenarios (seeds from {SEED}; the benchmark's test seeds 0..{TEST_SEEDS - 1} are "
+        "refused), print each candidate's mean completion per group and its paired "
+        "difference to the reference, and name the best; --ship writes the best as a "
+        "model-only checkpoint. Writes validation.csv (every episode), validation.json, "
+        "validation.md and validation.png to --out.",
+    )
+    v.add_argument(
+        "--checkpoints",
+        required=True,
+        nargs="+",
+        type=Path,
+        metavar="PATH",
+        help="checkpoint files, or folders (a training run: its checkpoints/ and model.pt)",
+    )
+    v.add_argument(
+        "--model",
+        default=None,
+        help="the allocator that plays them (default: the learned model they name)",
+    )
+    v.add_argument(
+        "--suites",
+        nargs="+",
+        default=["paper"],
+        choices=list(SUITES),
+        metavar="SUITE",
+        help=f"suites to validate on ({', '.join(SUITES)}; default paper)",
+    )
+    v.add_argument(
+        "--sizes",
+        nargs="+",
+        type=size,
+        default=None,
+        metavar="NTxNR",
+        help="only these sizes of the suites (default: every size of each suite)",
+    )
+    v.add_argument(
+        "--count", type=positive_int, default=20, help="scenarios per group (default 20)"
+    )
+    v.add_argument(
+        "--seed",
+        type=nonnegative_int,
+        default=SEED,
+        help=f"scenario k of a group has seed SEED + k (default {SEED}; >= {TEST_SEEDS})",
+    )
+    v.add_argument(
+        "--reference", default="bigmrta", help="allocator to pair against (default bigmrta)"
+    )
+    v.add_argument(
+        "--workers", type=positive_int, default=None, help="parallel episodes (default: cores)"
+    )
+    v.add_argument("--out", type=Path, default=Path("results/validate"), help="output folder")
+    v.add_argument(
+        "--ship",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write the best candidate's model alone (no optimizer state) to FILE, e.g. "
+        "plugins/capam/models/default.pt",
+    )
+    v.add_argument("--no-progress", action="store_true")
+    v.set_defaults(func=run_validate)
+
+
+def run_validate(args: argparse.Namespace) -> int:
+    import csv
+
+    from mrta.analysis import validate
+    from mrta.files import atomic_write, check_writable, check_writable_dir, write_json
+
+    validate.check_seed(args.seed, args.count)
+    validate.groups_of(args.suites, args.sizes)
+    candidates = validate.run_candidates(args.checkpoints)
+    check_writable_dir(args.out)
+    if args.ship is not None:
+        check_writable(args.ship)
+    result = validate.validate(
+        candidates,
+        model=args.model,
+        suites=args.suites,
+        sizes=args.sizes,
+        count=args.count,
+        seed=args.seed,
+        reference=args.reference,
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
+    columns = ["allocator", "checkpoint", "steps", "group", "scenario", "completion_rate"]
+
+    def write_rows(f: Any) -> None:
+        writer = csv.DictWriter(f, fieldnames=columns, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(result.rows)
+
+    atomic_write(args.out / "validation.csv", write_rows)
+    write_json(args.out / "validation.json", result.to_dict(), indent=1)
+    table = result.table()
+    atomic_write(args.out / "validation.md", lambda f: f.write(table + "\n"))
+    validate.plot(result, args.out / "validation.png")
+    print(table)
+    best = result.best
+    print(
+        f"best: {best.checkpoint} ({best.steps} steps): {100 * best.completion:.2f} %, "
+        f"{best.diff:+.2f} points vs {result.reference} (t-test p = {best.t_pvalue:.2g})"
+    )
+    if args.ship is not None:
+        validate.ship(best.checkpoint, args.ship)
+        print(f"shipped {best.checkpoint} to {args.ship}")
+    print(f"wrote {args.out / 'validation.md'}, validation.csv, validation.json, validation.png")
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:

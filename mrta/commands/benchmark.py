@@ -14,17 +14,9 @@ from mrta.commands._options import (
     nonnegative_int,
     positive_float,
     positive_int,
+    size,
     typed_plugin_options,
 )
-
-
-def _size(text: str) -> Any:
-    from mrta.bench.grid import Size
-
-    try:
-        return Size.parse(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -46,7 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--sizes",
-        type=_size,
+        type=size,
         nargs="+",
         default=None,
         metavar="NTxNR",

@@ -1,0 +1,376 @@
+"""Choosing a learned model on validation scenarios, kept apart from the benchmark's test seeds.
+
+A training run leaves several candidate models: its milestones (``checkpoints/step-N.pt``) and
+its latest ``model.pt``. :func:`validate` plays every candidate (greedy, as the benchmark
+plays) and a reference allocator (BiG-MRTA by default) on the same validation scenarios:
+``count`` scenarios per size of each suite, scenario k drawn with seed ``seed + k`` (default
+10 000 + k) and the suite's generator settings (:mod:`mrta.bench.suites`), every episode with
+the benchmark's episode seed of that scenario. The benchmark's test scenarios use seeds 0..99,
+so seeds below :data:`TEST_SEEDS` are refused: a model chosen on its test set would make the
+test numbers meaningless.
+
+The score of a candidate is its mean completion over all its validation episodes, and its
+paired difference to the reference on the same episodes (t-test and Wilcoxon,
+:func:`mrta.bench.stats.paired_tests`); the best candidate is the one with the highest mean
+(ties: fewer training steps). :func:`ship` exports a chosen candidate as a model-only
+checkpoint (weights and training metadata, no optimizer state), the form a plugin's
+``models/default.pt`` takes.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mrta.bench.grid import Size, episode_seed, scenario_name
+from mrta.bench.stats import paired_tests
+from mrta.bench.suites import suite as find_suite
+from mrta.scenario import generate_scenario
+
+#: The benchmark's test scenarios use seeds 0..TEST_SEEDS - 1 at every size; validation
+#: seeds must lie above them.
+TEST_SEEDS = 100
+#: Default first validation seed (the one docs/training.md has always used).
+SEED = 10_000
+
+
+@dataclass(frozen=True)
+class Group:
+    """One validation group: ``count`` scenarios of ``size`` in ``suite``."""
+
+    suite: str
+    size: Size
+
+    @property
+    def label(self) -> str:
+        """``paper/50x6``, ``faults/250x30``, ..."""
+        return f"{self.suite}/{self.size.label}"
+
+
+@dataclass
+class Candidate:
+    """One candidate's validation result.
+
+    Attributes:
+        checkpoint: the checkpoint file played.
+        steps: its training steps.
+        completion: mean completion over every validation episode (fraction of tasks).
+        diff: mean paired difference to the reference, percentage points.
+        t_pvalue, w_pvalue: paired t-test and Wilcoxon p-values of that difference.
+        groups: per group label, {"completion", "diff", "t_pvalue"} (the same, per group).
+    """
+
+    checkpoint: str
+    steps: int
+    completion: float
+    diff: float
+    t_pvalue: float
+    w_pvalue: float
+    groups: dict[str, dict[str, float]] = field(default_factory=dict)
+
+
+@dataclass
+class Validation:
+    """Every candidate's result, the reference's, and the episodes behind them."""
+
+    model: str
+    reference: str
+    seed: int
+    count: int
+    groups: list[str]
+    reference_completion: dict[str, float]
+    candidates: list[Candidate]
+    rows: list[dict[str, Any]]
+
+    @property
+    def best(self) -> Candidate:
+        """The candidate with the highest mean completion (ties: fewer training steps)."""
+        return max(self.candidates, key=lambda c: (c.completion, -c.steps))
+
+    def table(self) -> str:
+        """A Markdown table: one row per candidate, one column per group, + the overall."""
+
+        def row(cells: Sequence[str]) -> str:
+            return "| " + " | ".join(cells) + " |"
+
+        head = ["checkpoint", "steps", *self.groups, "all", "vs " + self.reference, "p (t)"]
+        ref = self.reference_completion
+        lines = [
+            row(head),
+            "|" + "---|" * 2 + "--:|" * (len(head) - 2),
+            row(
+                [
+                    self.reference,
+                    "",
+                    *(f"{100 * ref[g]:.1f}" for g in [*self.groups, "all"]),
+                    "",
+                    "",
+                ]
+            ),
+        ]
+        best = self.best
+        for c in self.candidates:
+            name = Path(c.checkpoint).name + (" (best)" if c is best else "")
+            cells = [f"{100 * c.groups[g]['completion']:.1f}" for g in self.groups]
+            score = [f"{100 * c.completion:.1f}", f"{c.diff:+.2f}", f"{c.t_pvalue:.2g}"]
+            lines.append(row([name, str(c.steps), *cells, *score]))
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (without the episode rows)."""
+        return {
+            "model": self.model,
+            "reference": self.reference,
+            "seed": self.seed,
+            "count": self.count,
+            "groups": self.groups,
+            "reference_completion": self.reference_completion,
+            "candidates": [c.__dict__ for c in self.candidates],
+            "best": self.best.checkpoint,
+        }
+
+
+def groups_of(suites: Sequence[str], sizes: Sequence[Size] | None = None) -> list[Group]:
+    """The validation groups: each size of each suite (``sizes``: only those, each of which
+    must be one of every listed suite's sizes)."""
+    if not suites:
+        raise ValueError("suites: none given")
+    out = []
+    for name in suites:
+        s = find_suite(name)
+        chosen = s.sizes if sizes is None else tuple(sizes)
+        for size in chosen:
+            if size not in s.sizes:
+                raise ValueError(
+                    f"sizes: {size.label} is not a size of suite {name!r} "
+                    f"({', '.join(z.label for z in s.sizes)})"
+                )
+            out.append(Group(name, size))
+    return out
+
+
+def check_seed(seed: int, count: int) -> None:
+    """ValueError unless ``seed`` is an integer >= TEST_SEEDS and ``count`` an integer >= 1."""
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise ValueError(f"count: {count!r} scenarios per group must be an integer >= 1")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < TEST_SEEDS:
+        raise ValueError(
+            f"seed: {seed!r} must be an integer >= {TEST_SEEDS}: the benchmark's test scenarios "
+            f"use seeds 0..{TEST_SEEDS - 1}, and a model must not be chosen on them"
+        )
+
+
+def validation_jobs(groups: Sequence[Group], count: int, seed: int) -> list[tuple[Group, Any]]:
+    """(group, (name, scenario dict, episode seed)) for every validation scenario."""
+    from mrta.bench.suites import SUITES
+
+    out = []
+    for group in groups:
+        generator = dict(SUITES[group.suite].generator)
+        for k in range(count):
+            s = seed + k
+            name = scenario_name(group.size, s)
+            scenario = generate_scenario(
+                group.size.n_tasks, group.size.n_robots, s, name=name, **generator
+            )
+            out.append((group, (name, scenario.to_dict(), episode_seed(group.size, s))))
+    return out
+
+
+def _play(
+    allocator: str,
+    options: dict[str, Any],
+    scenarios: Sequence[tuple[Group, Any]],
+    workers: int | None,
+    bar: Any,
+) -> dict[tuple[str, str], float]:
+    """Completion of ``allocator`` on each scenario, by (group label, scenario name)."""
+    from mrta.bench.runner import Job, execute, options_json
+
+    text = options_json(options)
+    jobs = [Job(g.label, name, data, allocator, text, ep) for g, (name, data, ep) in scenarios]
+    out: dict[tuple[str, str], float] = {}
+    with execute(jobs, workers=workers) as execution:
+        for row in execution:
+            out[(row["size"], row["scenario"])] = float(row["completion_rate"])
+            bar.update(1)
+    return out
+
+
+def validate(
+    checkpoints: Sequence[str | os.PathLike[str]],
+    *,
+    model: str | None = None,
+    suites: Sequence[str] = ("paper",),
+    sizes: Sequence[Size] | None = None,
+    count: int = 20,
+    seed: int = SEED,
+    reference: str = "bigmrta",
+    workers: int | None = None,
+    progress: bool = True,
+) -> Validation:
+    """Play every checkpoint and ``reference`` on the validation scenarios; their scores.
+
+    Args:
+        checkpoints: the candidate checkpoint files.
+        model: the allocator that plays them (default: the learned model the first one names;
+            its plugin takes a ``checkpoint`` option).
+        suites, sizes: the groups (:func:`groups_of`).
+        count: scenarios per group.
+        seed: scenario k of a group has seed ``seed + k``; must be >= :data:`TEST_SEEDS`.
+        reference: the allocator each candidate is paired against.
+        workers: parallel episodes (default: every core).
+        progress: show a progress report (stderr).
+    """
+    from mrta.analysis.sinkhorn import checkpoint_model, checkpoint_steps
+    from mrta.progress import progress as progress_report
+
+    if not checkpoints:
+        raise ValueError("checkpoints: none given")
+    check_seed(seed, count)
+    paths = [Path(p) for p in checkpoints]
+    for p in paths:
+        if not p.is_file():
+            raise ValueError(f"checkpoints: {p} is not a checkpoint file")
+    if model is None:
+        model = checkpoint_model(paths[0])
+    groups = groups_of(suites, sizes)
+    scenarios = validation_jobs(groups, count, seed)
+    labels = [g.label for g in groups]
+    bar: Any = progress_report(
+        total=len(scenarios) * (len(paths) + 1),
+        desc="validation",
+        unit="episode",
+        disable=not progress,
+    )
+    rows: list[dict[str, Any]] = []
+    try:
+        ref = _play(reference, {}, scenarios, workers, bar)
+        keys = [(g.label, name) for g, (name, _, _) in scenarios]
+        ref_values = np.array([ref[k] for k in keys])
+        rows += [
+            {"allocator": reference, "checkpoint": "", "steps": "", "group": g, "scenario": n}
+            | {"completion_rate": ref[(g, n)]}
+            for g, n in keys
+        ]
+        in_group = {g: np.array([k[0] == g for k in keys]) for g in labels}
+        reference_completion = {g: float(ref_values[in_group[g]].mean()) for g in labels}
+        reference_completion["all"] = float(ref_values.mean())
+        candidates = []
+        for path in paths:
+            got = _play(model, {"checkpoint": str(path)}, scenarios, workers, bar)
+            values = np.array([got[k] for k in keys])
+            steps = checkpoint_steps(path)
+            rows += [
+                {"allocator": model, "checkpoint": str(path), "steps": steps, "group": g}
+                | {"scenario": n, "completion_rate": got[(g, n)]}
+                for g, n in keys
+            ]
+            tests = paired_tests(100 * values, 100 * ref_values)
+            per_group = {}
+            for g in labels:
+                t = paired_tests(100 * values[in_group[g]], 100 * ref_values[in_group[g]])
+                per_group[g] = {
+                    "completion": float(values[in_group[g]].mean()),
+                    "diff": t["mean_diff"],
+                    "t_pvalue": t["t_pvalue"],
+                }
+            candidates.append(
+                Candidate(
+                    str(path),
+                    steps,
+                    float(values.mean()),
+                    tests["mean_diff"],
+                    tests["t_pvalue"],
+                    tests["w_pvalue"],
+                    per_group,
+                )
+            )
+    finally:
+        bar.close()
+    return Validation(model, reference, seed, count, labels, reference_completion, candidates, rows)
+
+
+def run_candidates(folder_or_files: Sequence[str | os.PathLike[str]]) -> list[Path]:
+    """The candidate files, ordered by training steps: each argument a checkpoint file, or a
+    folder whose milestones (``checkpoints/*.pt``, else its own ``*.pt`` but ``state.pt``) and
+    ``model.pt`` (a training run's latest model) are taken. A file named twice, or a
+    ``model.pt`` at the steps of a milestone, is played once."""
+    from mrta.analysis.sinkhorn import checkpoint_steps
+
+    found: list[Path] = []
+    for item in folder_or_files:
+        p = Path(item)
+        if p.is_dir():
+            sub = p / "checkpoints"
+            files = sorted(sub.glob("*.pt")) if sub.is_dir() else sorted(p.glob("*.pt"))
+            files = [f for f in files if f.name not in ("state.pt", "model.pt")]
+            if (p / "model.pt").is_file():
+                files.append(p / "model.pt")
+            if not files:
+                raise ValueError(f"checkpoints: {p} holds no *.pt checkpoint")
+            found += files
+        elif p.is_file():
+            found.append(p)
+        else:
+            raise ValueError(f"checkpoints: {p} is neither a checkpoint file nor a folder")
+    out: list[Path] = []
+    seen: set[Path] = set()
+    steps_seen: dict[int, Path] = {}
+    for p in found:
+        steps = checkpoint_steps(p)
+        if p.resolve() in seen or (p.name == "model.pt" and steps in steps_seen):
+            continue
+        seen.add(p.resolve())
+        steps_seen.setdefault(steps, p)
+        out.append(p)
+    return sorted(out, key=checkpoint_steps)
+
+
+def ship(checkpoint: str | os.PathLike[str], out: str | os.PathLike[str]) -> Path:
+    """Write ``checkpoint``'s model alone (no optimizer or resume state) to ``out``."""
+    from mrta.rl.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+
+    c = load_checkpoint(checkpoint)
+    return save_checkpoint(
+        out, Checkpoint(c.model, c.arch, c.weights, c.training, observation=c.observation)
+    )
+
+
+def plot(validation: Validation, path: str | os.PathLike[str]) -> Path:
+    """Validation completion against training steps, one line per group, the reference
+    dashed in the same colour (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mrta.files import atomic_write
+
+    order = sorted(validation.candidates, key=lambda c: c.steps)
+    steps = [max(c.steps, 1) for c in order]
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for k, g in enumerate([*validation.groups, "all"]):
+        colour = f"C{k % 10}"
+        values = [100 * (c.completion if g == "all" else c.groups[g]["completion"]) for c in order]
+        ax.plot(steps, values, marker="o", color=colour, label=g, lw=2 if g == "all" else 1)
+        ax.axhline(100 * validation.reference_completion[g], color=colour, ls="--", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_xlabel("training steps")
+    ax.set_ylabel("validation completion (%)")
+    ax.set_title(
+        f"{validation.model} checkpoints (solid) vs {validation.reference} (dashed), "
+        f"{validation.count} scenarios per group"
+    )
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    out = Path(path)
+    atomic_write(out, lambda f: fig.savefig(f, format="png", dpi=120), binary=True)
+    plt.close(fig)
+    return out

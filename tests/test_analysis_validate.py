@@ -1,0 +1,167 @@
+"""mrta.analysis.validate and ``mrta analyze validate``: candidates, seeds, scores, shipping."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from mrta import Allocator
+from mrta.analysis import validate as v
+from mrta.bench.grid import Size, episode_seed
+from mrta.cli import main
+from mrta.rl.checkpoint import load_checkpoint, model_checkpoint, save_checkpoint
+from mrta.scenario import Scenario
+from mrta_plugins.capam.network import CapAMNet
+
+torch.set_num_threads(1)
+
+
+def _tiny(path: Path, seed: int, steps: int) -> Path:
+    torch.manual_seed(seed)
+    return save_checkpoint(path, model_checkpoint(CapAMNet(hidden=8, heads=2), {"steps": steps}))
+
+
+@pytest.fixture()
+def run_folder(tmp_path: Path) -> Path:
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    _tiny(run / "checkpoints" / "step-0000000200.pt", 2, 200)
+    _tiny(run / "checkpoints" / "step-0000000100.pt", 1, 100)
+    _tiny(run / "model.pt", 3, 300)
+    return run
+
+
+def test_candidates_of_a_run_folder_are_its_milestones_and_model_by_steps(run_folder):
+    names = [p.name for p in v.run_candidates([run_folder])]
+    assert names == ["step-0000000100.pt", "step-0000000200.pt", "model.pt"]
+    # A file named again is played once; a model.pt at a milestone's steps is that milestone.
+    again = v.run_candidates([run_folder, run_folder / "model.pt"])
+    assert [p.name for p in again] == names
+    _tiny(run_folder / "model.pt", 3, 200)
+    assert [p.name for p in v.run_candidates([run_folder])] == names[:2]
+
+
+def test_bad_candidates_are_named(tmp_path):
+    with pytest.raises(ValueError, match="neither a checkpoint file nor a folder"):
+        v.run_candidates([tmp_path / "missing.pt"])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="holds no"):
+        v.run_candidates([tmp_path / "empty"])
+    with pytest.raises(ValueError, match="none given"):
+        v.validate([])
+
+
+@pytest.mark.parametrize("seed", [0, 99, -1, True])
+def test_test_seeds_are_refused(seed):
+    with pytest.raises(ValueError, match="seed"):
+        v.check_seed(seed, 10)
+    with pytest.raises(ValueError, match="count"):
+        v.check_seed(10_000, 0)
+
+
+def test_groups_follow_the_suites_and_refuse_foreign_sizes():
+    groups = v.groups_of(["paper", "faults"], [Size(50, 6)])
+    assert [g.label for g in groups] == ["paper/50x6", "faults/50x6"]
+    assert len(v.groups_of(["dynamic"])) == 4
+    with pytest.raises(ValueError, match="50x12 is not a size of suite 'faults'"):
+        v.groups_of(["faults"], [Size(50, 12)])
+    with pytest.raises(ValueError, match="suite"):
+        v.groups_of(["nope"])
+
+
+def test_validation_scenarios_are_the_suites_with_validation_seeds():
+    jobs = v.validation_jobs(v.groups_of(["faults"], [Size(50, 6)]), 2, 10_000)
+    (_g0, (name0, data0, ep0)), (_, (name1, _, _)) = jobs
+    assert (name0, name1) == ("scenario_50_6_10000", "scenario_50_6_10001")
+    assert ep0 == episode_seed(Size(50, 6), 10_000)
+    scenario = Scenario.from_dict(data0)
+    assert scenario.failure is not None  # the faults suite's generator settings
+
+
+def test_scores_are_the_allocators_own_episodes(run_folder):
+    paths = v.run_candidates([run_folder])[:2]
+    result = v.validate(
+        paths, suites=["faults"], sizes=[Size(50, 6)], count=2, workers=1, progress=False
+    )
+    assert [c.steps for c in result.candidates] == [100, 200]
+    jobs = v.validation_jobs(v.groups_of(["faults"], [Size(50, 6)]), 2, v.SEED)
+    for c, path in zip(result.candidates, paths, strict=True):
+        direct = [
+            Allocator("capam", checkpoint=str(path))
+            .run(Scenario.from_dict(d), seed=ep)
+            .completion_rate
+            for _, (_, d, ep) in jobs
+        ]
+        expert = [
+            Allocator("bigmrta").run(Scenario.from_dict(d), seed=ep).completion_rate
+            for _, (_, d, ep) in jobs
+        ]
+        assert c.completion == pytest.approx(np.mean(direct))
+        assert c.groups["faults/50x6"]["completion"] == pytest.approx(np.mean(direct))
+        assert c.diff == pytest.approx(100 * (np.mean(direct) - np.mean(expert)))
+        assert result.reference_completion["all"] == pytest.approx(np.mean(expert))
+    assert result.best in result.candidates
+    assert result.best.completion == max(c.completion for c in result.candidates)
+    assert len(result.rows) == 2 * 3
+    assert "| bigmrta |" in result.table()
+
+
+def test_cli_writes_everything_and_ships_the_best(run_folder, tmp_path, capsys):
+    out, shipped = tmp_path / "val", tmp_path / "models" / "default.pt"
+    shipped.parent.mkdir()
+    code = main(
+        [
+            "analyze",
+            "validate",
+            "--checkpoints",
+            str(run_folder),
+            "--suites",
+            "paper",
+            "--sizes",
+            "50x6",
+            "--count",
+            "2",
+            "--workers",
+            "1",
+            "--out",
+            str(out),
+            "--ship",
+            str(shipped),
+            "--no-progress",
+        ]
+    )
+    assert code == 0
+    summary = json.loads((out / "validation.json").read_text())
+    assert len(summary["candidates"]) == 3
+    best = summary["best"]
+    assert best in {c["checkpoint"] for c in summary["candidates"]}
+    assert (out / "validation.png").stat().st_size > 0
+    assert (out / "validation.csv").read_text().count("\n") == 1 + 4 * 2
+    c = load_checkpoint(shipped)
+    assert c.resume is None and not c.tensors
+    assert c.weights.keys() == load_checkpoint(best).weights.keys()
+    assert all(torch.equal(c.weights[k], load_checkpoint(best).weights[k]) for k in c.weights)
+    assert "best:" in capsys.readouterr().out
+
+
+def test_cli_refuses_test_seeds_before_playing(run_folder, tmp_path, capsys):
+    code = main(
+        [
+            "analyze",
+            "validate",
+            "--checkpoints",
+            str(run_folder),
+            "--seed",
+            "0",
+            "--out",
+            str(tmp_path / "never"),
+        ]
+    )
+    assert code != 0
+    assert "seed: 0 must be an integer >= 100" in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
