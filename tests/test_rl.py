@@ -5,6 +5,10 @@ start."""
 from __future__ import annotations
 
 import csv
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -489,3 +493,39 @@ def test_observation_and_precision_options(tmp_path: Path) -> None:
 def test_old_run_folders_read_as_v0_in_sb3_envs() -> None:
     config = training.TrainConfig.from_dict({"model": "capam", "out": "x"})
     assert config.observation == "v0" and config.vec == "dummy"
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_background_run_stops_with_a_save_on_kill(tmp_path: Path, signum: int) -> None:
+    # `nohup mrta train ... &` from a script inherits SIGINT ignored; `kill` sends SIGTERM.
+    # Either signal must save the last completed update and end the run cleanly.
+    out = tmp_path / "run"
+    cli = "import sys; from mrta.cli import main; sys.exit(main())"
+    command = [sys.executable, "-c", cli, "train", "capam", "--out", str(out)]
+    command += ["--tasks", "10", "--robots", "2", "--steps", "1000000", "--n-envs", "2"]
+    command += ["--n-steps", "16", "--batch-size", "32", "--epochs", "1", "--hidden", "8"]
+    command += ["--layers", "1", "--heads", "2", "--threads", "1", "--no-progress"]
+    process = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
+    try:
+        deadline = time.monotonic() + 120
+        curve = out / "curve.csv"
+        while time.monotonic() < deadline and process.poll() is None:
+            if curve.is_file() and len(curve.read_text().splitlines()) >= 3:
+                break
+            time.sleep(0.2)
+        assert process.poll() is None, process.communicate()[0]
+        process.send_signal(signum)
+        output, _ = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 130, output  # the CLI's status for an interrupted run
+    assert "interrupted: saved" in output
+    saved = load_checkpoint(out / "state.pt")
+    assert saved.resume is not None and saved.resume["num_timesteps"] >= 32  # one update of 2 x 16

@@ -51,10 +51,12 @@ import json
 import math
 import platform
 import random
+import signal
 import sys
+import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, fields
 from datetime import UTC, datetime
 from functools import partial
@@ -1117,6 +1119,29 @@ def _close(env: VecEnv) -> None:
         env.close()
 
 
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _stoppable() -> Iterator[None]:
+    """While training, SIGINT (Ctrl-C, ``kill -INT``) and SIGTERM (``kill``) raise
+    KeyboardInterrupt, so the run saves its last completed update and stops. A run started
+    in the background by a script (``nohup ... &``) inherits SIGINT *ignored*, and plain
+    ``kill`` would end it without a save: both are handled here (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        yield
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)
+
+
 def _learn(
     model: MicroBatchPPO,
     monitor: TrainingMonitor,
@@ -1128,13 +1153,14 @@ def _learn(
 ) -> TrainResult:
     out = Path(config.out)
     try:
-        model.learn(
-            total_timesteps=steps,
-            callback=monitor,
-            log_interval=None,  # type: ignore[arg-type]  # None: SB3 never dumps its logs
-            reset_num_timesteps=reset,
-            progress_bar=False,
-        )
+        with _stoppable():
+            model.learn(
+                total_timesteps=steps,
+                callback=monitor,
+                log_interval=None,  # type: ignore[arg-type]  # None: SB3 never dumps its logs
+                reset_num_timesteps=reset,
+                progress_bar=False,
+            )
     except KeyboardInterrupt:
         if monitor._bar is not None:
             monitor._bar.close()
