@@ -1,4 +1,4 @@
-"""benchmarks/decision_time.py: runs on a tiny size, labels matcher variants, writes its files."""
+"""benchmarks/decision_time.py and suite_boxplots.py: run on tiny inputs and write their files."""
 
 from __future__ import annotations
 
@@ -104,3 +104,46 @@ def test_decision_time_plot_draws_each_paper_figure_once_beside_the_axes(tmp_pat
     (legend,) = fig.legends
     assert not legend.get_window_extent(renderer).overlaps(ax.get_window_extent(renderer))
     assert (tmp_path / "decision_time.png").stat().st_size > 0
+
+
+def test_suite_boxplots_draws_one_row_per_suite_from_several_folders(tmp_path, capsys):
+    from mrta.bench.results import write_rows
+    from mrta.bench.runner import CSV_COLUMNS
+
+    boxes = load("suite_boxplots")
+
+    def rows(allocator, sizes):
+        return [
+            {c: 0 for c in CSV_COLUMNS}
+            | {
+                "plugins": "",
+                "size": size,
+                "scenario": f"s{k}",
+                "allocator": allocator,
+                "status": "ok",
+            }
+            | {"completion_rate": 0.5 + 0.01 * k, "n_tasks": 50, "n_robots": 6}
+            for size in sizes
+            for k in range(5)
+        ]
+
+    for name, allocator, sizes in [
+        ("base", "bigmrta", ["50x6", "100x12"]),
+        ("learned", "capam", ["50x6", "100x12"]),
+        ("other", "feasrnd", ["50x6"]),
+    ]:
+        (tmp_path / name).mkdir()
+        write_rows(tmp_path / name / "results.csv", rows(allocator, sizes))
+    out = tmp_path / "boxes.png"
+    items = [f"faults={tmp_path / 'base'},{tmp_path / 'learned'}", f"dynamic={tmp_path / 'other'}"]
+    fig = boxes.figure([(s, boxes.suite_rows(f)) for s, f in map(boxes.parse_item, items)])
+    panels = [ax for ax in fig.axes if ax.get_visible()]
+    assert [ax.get_title() for ax in panels] == ["faults: 50x6", "faults: 100x12", "dynamic: 50x6"]
+    # Every allocator of any suite gets a box in every panel (empty where it did not play).
+    assert [t.get_text() for t in panels[0].get_xticklabels()] == ["BiG-MRTA", "CapAM", "Feas-Rnd"]
+    assert boxes.main([*items, "--out", str(out)]) == 0
+    assert out.stat().st_size > 0 and "wrote" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        boxes.main(["faults", "--out", str(out)])
+    with pytest.raises(ValueError, match=r"holds no results\.csv"):
+        boxes.suite_rows([tmp_path])
