@@ -284,17 +284,28 @@ def expert_data():
     return collect_expert_states(30, 4, episodes=14, seed=11)
 
 
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
 @pytest.mark.parametrize("cls", [CapAMNet, BiGCAMNet])
-def test_warm_start_agrees_with_the_expert(cls: type, expert_data) -> None:
+def test_warm_start_agrees_with_the_expert(cls: type, precision: str, expert_data) -> None:
     # A tiny network fitted for seconds already agrees with BiG-MRTA on held-out episodes
     # far more often than a random feasible choice (stated level: 2x the random agreement
-    # and at least 0.25; the full-size fit of `--init-from-expert` reaches ~0.6).
+    # and at least 0.25; the full-size fit of `--init-from-expert` reaches ~0.6), in float32
+    # and with bfloat16 matrix products (`--precision bf16`) alike.
     torch.manual_seed(0)
     net = cls(hidden=32, heads=4)
-    report = warm_start(net, expert_data, model=net.kind, epochs=6, lr=3e-3, seed=0)
+    report = warm_start(
+        net, expert_data, model=net.kind, epochs=6, lr=3e-3, seed=0, precision=precision
+    )
+    assert report["precision"] == precision
+    assert all(p.dtype == torch.float32 for p in net.parameters())
     assert report["heldout_episodes"] == 3 and report["fit_states"] > 0
     assert report["agreement"] >= max(0.25, 2 * report["agreement_random"]), report
     assert 0 <= report["agreement_exact"] <= report["agreement"]
+
+
+def test_warm_start_refuses_an_unknown_precision(expert_data) -> None:
+    with pytest.raises(ValueError, match="precision: 'fp16' must be"):
+        warm_start(CapAMNet(hidden=8, heads=2), expert_data, model="capam", precision="fp16")
 
 
 def test_sizes_read_from_config_json_are_bounded_before_allocating(tmp_path: Path) -> None:

@@ -369,6 +369,7 @@ def warm_start(
     hinge: float = 0.3,
     seed: int = 0,
     log: Any = None,
+    precision: str = "fp32",
 ) -> dict[str, Any]:
     """Fit ``net`` (in place) on the expert's states; returns the report (JSON-ready).
 
@@ -384,7 +385,12 @@ def warm_start(
         value_coef: weight of the value loss.
         seed: seeds the minibatch order.
         log: callable(str) for one line per epoch (None: quiet).
+        precision: ``"fp32"``, or ``"bf16"`` for the forward passes under CPU autocast
+            (bfloat16 matrix products, as in PPO with ``--precision bf16``; the losses, the
+            weights and Adam stay float32).
     """
+    if precision not in ("fp32", "bf16"):
+        raise ValueError(f"precision: {precision!r} must be 'fp32' or 'bf16'")
     learned = learned_model(model) if isinstance(model, str) else model
     if learned.imitation is None:
         raise ValueError(
@@ -407,7 +413,9 @@ def warm_start(
         total, count = 0.0, 0
         for index in _size_batches(rng, fit_index, sizes, batch_size):
             batch = ExpertBatch(data.inputs(index), data, index, matcher, std_target, hinge)
-            imitation, values = learned.imitation(net, batch)
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+                imitation, values = learned.imitation(net, batch)
+            imitation, values = imitation.float(), values.float()
             value = ((values - batch.returns) ** 2).mean()
             loss = imitation + value_coef * value
             optimizer.zero_grad()
@@ -432,6 +440,7 @@ def warm_start(
         "heldout_episodes": n_held,
         "epochs": epochs,
         "lr": lr,
+        "precision": precision,
         "hinge": hinge,
         "std_target": std_target,
         "imitation_loss": losses[-1] if losses else None,

@@ -1220,6 +1220,7 @@ def _warm_start(
         lr=config.expert_lr,
         seed=config.seed,
         log=log,
+        precision=config.precision,
     )
     if report["agreement"] is None:
         log(f"warm start: done in {report['seconds']:.0f} s (the model gives no greedy output)")
