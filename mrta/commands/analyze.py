@@ -1,5 +1,6 @@
 """``mrta analyze sinkhorn``: learned vs expert bigraph weights over training checkpoints;
-``mrta analyze validate``: choose a learned model's checkpoint on validation scenarios."""
+``mrta analyze validate``: choose a learned model's checkpoint on validation scenarios;
+``mrta analyze curves``: training runs' completion and throughput against steps."""
 
 from __future__ import annotations
 
@@ -12,7 +13,9 @@ from mrta.commands._options import nonnegative_int, positive_float, positive_int
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("analyze", help="analyses of allocators (sinkhorn, validate)")
+    p = sub.add_parser(
+        "analyze", help="analyses of allocators and training runs (sinkhorn, validate, curves)"
+    )
     inner = p.add_subparsers(dest="analysis", metavar="ANALYSIS", required=True)
     s = inner.add_parser(
         "sinkhorn",
@@ -52,6 +55,38 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--no-progress", action="store_true")
     s.set_defaults(func=run)
     add_validate_parser(inner)
+    c = inner.add_parser(
+        "curves",
+        help="training runs' completion and throughput against PPO steps",
+        description="Plot the curve.csv of one or more `mrta train` run folders: the mean "
+        "completion of the training episodes (sampled actions) with a moving average, and "
+        "the env steps per second of each update (collection and update together); print "
+        "each run's last step, recent completion and median throughput.",
+    )
+    c.add_argument("runs", nargs="+", type=Path, metavar="RUN", help="run folders (or curve.csv)")
+    c.add_argument(
+        "--window", type=positive_int, default=10, help="updates in the moving average (10)"
+    )
+    c.add_argument("--out", type=Path, default=Path("results/curves.png"), help="the PNG to write")
+    c.set_defaults(func=run_curves)
+
+
+def run_curves(args: argparse.Namespace) -> int:
+    from mrta.analysis import curves
+    from mrta.files import check_writable
+
+    found = [curves.read(run) for run in args.runs]
+    check_writable(args.out)
+    curves.plot(found, args.out, window=args.window)
+    print(f"{'run':<20} {'steps':>10} {'updates':>8} {'completion':>11} {'steps/s':>8}")
+    for c in found:
+        s = c.summary()
+        print(
+            f"{s['run']:<20} {s['steps']:>10} {s['updates']:>8} "
+            f"{100 * s['completion_recent']:>10.1f}% {s['steps_per_s_median']:>8.1f}"
+        )
+    print(f"wrote {args.out}")
+    return 0
 
 
 def add_validate_parser(inner: argparse._SubParsersAction) -> None:
