@@ -293,9 +293,19 @@ def test_warm_start_agrees_with_the_expert(cls: type, precision: str, expert_dat
     # and with bfloat16 matrix products (`--precision bf16`) alike.
     torch.manual_seed(0)
     net = cls(hidden=32, heads=4)
+    lines: list[str] = []
     report = warm_start(
-        net, expert_data, model=net.kind, epochs=6, lr=3e-3, seed=0, precision=precision
+        net,
+        expert_data,
+        model=net.kind,
+        epochs=6,
+        lr=3e-3,
+        seed=0,
+        precision=precision,
+        log=lines.append,
     )
+    assert len(lines) == 6 and "warm start epoch 6/6" in lines[-1]
+    assert "min per epoch" in lines[0] and "~0 min left" in lines[-1]
     assert report["precision"] == precision
     assert all(p.dtype == torch.float32 for p in net.parameters())
     assert report["heldout_episodes"] == 3 and report["fit_states"] > 0

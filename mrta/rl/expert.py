@@ -426,7 +426,12 @@ def warm_start(
             count += index.size
         losses.append(total / max(count, 1))
         if log is not None:
-            log(f"warm start epoch {epoch + 1}/{epochs}: imitation loss {losses[-1]:.4f}")
+            per_epoch = (time.perf_counter() - start_time) / (epoch + 1)
+            left = (epochs - epoch - 1) * per_epoch
+            log(
+                f"warm start epoch {epoch + 1}/{epochs}: imitation loss {losses[-1]:.4f} "
+                f"({per_epoch / 60:.1f} min per epoch, ~{left / 60:.0f} min left)"
+            )
     held_data = data.subset(held_index)
     scores: dict[str, float | None] = {"agreement": None, "exact": None, "random": None}
     if learned.greedy is not None:
