@@ -550,3 +550,38 @@ def test_a_background_run_stops_with_a_save_on_kill(tmp_path: Path, signum: int)
     assert "interrupted: saved" in output
     saved = load_checkpoint(out / "state.pt")
     assert saved.resume is not None and saved.resume["num_timesteps"] >= 32  # one update of 2 x 16
+
+
+def test_the_warm_start_is_saved_before_the_first_rollout(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A run killed without notice (no Ctrl-C: the machine taken back) during its first
+    # rollout keeps its warm start: state.pt at step 0 holds the warm-started weights, and
+    # resume continues from them to the same result as an uninterrupted run.
+    changes = {"init_from_expert": True, "expert_episodes": 3, "expert_epochs": 1}
+    whole = training.train(tiny_config("capam", tmp_path / "whole", **changes), progress=False)
+
+    class Killed(BaseException):  # not KeyboardInterrupt: nothing gets to save
+        pass
+
+    calls = {"n": 0}
+    original = BatchedEnv.step_wait
+
+    def killed(self):
+        calls["n"] += 1
+        if calls["n"] == 10:
+            raise Killed
+        return original(self)
+
+    monkeypatch.setattr(BatchedEnv, "step_wait", killed)
+    with pytest.raises(Killed):
+        training.train(tiny_config("capam", tmp_path / "split", **changes), progress=False)
+    monkeypatch.setattr(BatchedEnv, "step_wait", original)
+    saved = load_checkpoint(tmp_path / "split" / "state.pt")
+    assert saved.resume["num_timesteps"] == 0
+    assert saved.training["warm_start"]["epochs"] == 1
+    done = training.resume(tmp_path / "split", progress=False)
+    assert done.steps == whole.steps
+    a = load_checkpoint(tmp_path / "whole" / "model.pt").weights
+    b = load_checkpoint(tmp_path / "split" / "model.pt").weights
+    assert all(torch.equal(a[k], b[k]) for k in a)

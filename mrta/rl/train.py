@@ -696,6 +696,10 @@ class TrainingMonitor(BaseCallback):
         if mix is not None:
             mix.steps = int(self.model.num_timesteps)
         self.snapshot = self.capture()
+        if self.model.num_timesteps == 0 and self.config.init_from_expert:
+            # The warm start can take an hour: keep it at once, so that a run killed before
+            # its first save (a machine taken back) resumes with its warm start done.
+            self.save(self.snapshot)
         self._rollout_t0 = time.perf_counter()
         self._set_postfix("collecting")
 
