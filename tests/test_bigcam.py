@@ -120,6 +120,34 @@ def test_sb3_policy_log_prob_matches_its_samples(net: BiGCAMNet) -> None:
     torch.testing.assert_close(greedy.view(mu.shape)[edges], (mu + sigma**2 / 2)[edges])
 
 
+def test_a_per_edge_log_prob_is_the_summed_one_over_the_feasible_edges(net: BiGCAMNet) -> None:
+    # log_prob="mean": PPO's ratio becomes the geometric mean of the per-edge ratios (the
+    # summed log-density of thousands of edges moves by units per minibatch, docs/training.md).
+    from mrta_plugins.bigcam.learned import BiGCAMActorCritic
+
+    env = TrainingEnv(30, 6, action="bigraph")
+    space = (env.observation_space, env.action_space, lambda _: 1e-4)
+    summed = BiGCAMActorCritic(*space, arch=dict(net.arch))
+    mean = BiGCAMActorCritic(*space, arch=dict(net.arch), log_prob="mean")
+    summed.net.load_state_dict(net.state_dict())
+    mean.net.load_state_dict(net.state_dict())
+    obs, _ = env.reset(seed=0)
+    batch = {k: torch.as_tensor(v).unsqueeze(0) for k, v in obs.items()}
+    torch.manual_seed(3)
+    with torch.no_grad():
+        actions, _, logp_sum = summed(batch)
+        _, logp_sum2, ent_sum = summed.evaluate_actions(batch, actions)
+        _, logp_mean, ent_mean = mean.evaluate_actions(batch, actions)
+    n_edges = int(obs["bigraph_mask"].sum())
+    assert n_edges > 1
+    torch.testing.assert_close(logp_sum, logp_sum2)
+    torch.testing.assert_close(logp_mean, logp_sum / n_edges)
+    torch.testing.assert_close(ent_mean, ent_sum / n_edges)
+    assert mean._get_constructor_parameters()["log_prob"] == "mean"
+    with pytest.raises(ValueError, match="log_prob: 'max' must be"):
+        BiGCAMActorCritic(*space, log_prob="max")
+
+
 def test_epsilon_greedy_mixes_samples_and_means(net: BiGCAMNet) -> None:
     from mrta_plugins.bigcam.learned import BiGCAMActorCritic
 

@@ -273,10 +273,15 @@ def test_config_errors_name_the_option(tmp_path: Path) -> None:
         ({"n_envs": 10**6}, "n_envs: 1000000 must be at most 256"),
         ({"tasks": 10**7}, "tasks: 10000000 must be at most"),
         ({"arch": [1, 2]}, "arch"),
+        ({"log_prob": "max"}, "log_prob: 'max' must be 'sum' or 'mean'"),
     ]:
         with pytest.raises(ValueError, match=name):
             tiny_config(change.pop("model", "capam"), tmp_path, **change).validate()
     assert main(["train", "--steps", "10", "--out", str(tmp_path / "x")]) == 2
+    # A run saved before --log-prob existed reads the summed log-probability it trained with.
+    saved = tiny_config("bigcam", tmp_path).to_dict()
+    del saved["log_prob"]
+    assert training.TrainConfig.from_dict(saved).log_prob == "sum"
 
 
 @pytest.fixture(scope="module")

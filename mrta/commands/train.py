@@ -199,6 +199,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default="mean",
         help="deterministic weights: the LogNormal mean (default) or median",
     )
+    b.add_argument(
+        "--log-prob",
+        choices=("sum", "mean"),
+        default="sum",
+        help="PPO's log-probability of a weight matrix: summed over the feasible edges (the "
+        "density; default) or their mean (a per-edge ratio: at 250 tasks the summed one moves "
+        "by units per minibatch, docs/training.md)",
+    )
     c = p.add_argument_group("checkpoints and warm start")
     c.add_argument(
         "--checkpoint-every",
@@ -302,6 +310,7 @@ def run(args: argparse.Namespace) -> int:
             exploration=args.exploration,
             epsilon=args.epsilon,
             greedy=args.greedy,
+            log_prob=args.log_prob,
             checkpoint_every=args.checkpoint_every,
             init_from_expert=args.init_from_expert,
             expert_episodes=args.expert_episodes,

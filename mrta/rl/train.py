@@ -125,8 +125,8 @@ class TrainConfig:
     """Every option of a training run (defaults: the paper's settings, docs/evaluation.md).
 
     ``model`` is a registered learned model's name; ``arch`` its hyperparameters (empty: its
-    network's own defaults); ``exploration``, ``epsilon`` and ``greedy`` reach the SB3 policy
-    of a model that takes them (``LearnedModel.policy_options``: BiG-CAM's).
+    network's own defaults); ``exploration``, ``epsilon``, ``greedy`` and ``log_prob`` reach
+    the SB3 policy of a model that takes them (``LearnedModel.policy_options``: BiG-CAM's).
     ``n_steps`` is the rollout buffer (env steps per PPO update, all envs together, the
     paper's 50 000); ``batch_size`` the PPO minibatch (10 000); ``micro_batch`` the states per
     backward pass (memory only: the gradient is the minibatch's). A run shorter than one
@@ -169,6 +169,7 @@ class TrainConfig:
     exploration: str = "sample"
     epsilon: float = 0.2
     greedy: str = "mean"
+    log_prob: str = "sum"
     checkpoint_every: int = 0
     milestones: tuple[int, ...] = MILESTONES
     init_from_expert: bool = False
@@ -228,6 +229,8 @@ class TrainConfig:
             raise ValueError(f"exploration: {self.exploration!r} must be 'sample' or 'epsilon'")
         if self.greedy not in ("mean", "median"):
             raise ValueError(f"greedy: {self.greedy!r} must be 'mean' or 'median'")
+        if self.log_prob not in ("sum", "mean"):
+            raise ValueError(f"log_prob: {self.log_prob!r} must be 'sum' or 'mean'")
         if self.vec not in VECS:
             raise ValueError(f"vec: {self.vec!r} must be one of {', '.join(VECS)}")
         if self.precision not in PRECISIONS:

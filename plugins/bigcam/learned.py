@@ -36,7 +36,9 @@ class BiGCAMActorCritic(NetworkPolicy):
     """BiG-CAM: a LogNormal policy over the feasible bigraph weights.
 
     Extra keyword arguments: ``exploration`` ("sample" or "epsilon"), ``epsilon`` (0.2),
-    ``greedy`` ("mean" or "median": the deterministic weights).
+    ``greedy`` ("mean" or "median": the deterministic weights), ``log_prob`` ("sum": the
+    LogNormal log-density summed over the feasible edges; "mean": divided by their number,
+    so that PPO's ratio is the geometric mean of the per-edge ratios, and the entropy too).
     """
 
     network_class = BiGCAMNet
@@ -50,6 +52,7 @@ class BiGCAMActorCritic(NetworkPolicy):
         exploration: str = "sample",
         epsilon: float = 0.2,
         greedy: str = "mean",
+        log_prob: str = "sum",
         **kwargs: Any,
     ) -> None:
         if exploration not in EXPLORATION:
@@ -59,6 +62,9 @@ class BiGCAMActorCritic(NetworkPolicy):
         if not (isinstance(epsilon, (int, float)) and 0.0 <= epsilon <= 1.0):
             raise ValueError(f"epsilon: {epsilon!r} must be a probability in [0, 1]")
         bigcam_net.greedy_log_weights(torch.zeros(1), torch.ones(1), greedy)  # validates
+        if log_prob not in ("sum", "mean"):
+            raise ValueError(f"log_prob: {log_prob!r} must be 'sum' or 'mean'")
+        self.log_prob = log_prob
         self.exploration, self.epsilon, self.greedy = exploration, float(epsilon), greedy
         robots, tasks = cast(spaces.Dict, observation_space)["bigraph_mask"].shape or (0, 0)
         self.max_robots, self.max_tasks = robots, tasks
@@ -66,7 +72,12 @@ class BiGCAMActorCritic(NetworkPolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.update(exploration=self.exploration, epsilon=self.epsilon, greedy=self.greedy)
+        data.update(
+            exploration=self.exploration,
+            epsilon=self.epsilon,
+            greedy=self.greedy,
+            log_prob=self.log_prob,
+        )
         return data
 
     def _evaluate(self, obs: Any) -> tuple[torch.Tensor, ...]:
@@ -88,7 +99,7 @@ class BiGCAMActorCritic(NetworkPolicy):
             if self.exploration == "epsilon":
                 z = torch.where(torch.rand_like(mu) < self.epsilon, z, greedy)
         z = z.masked_fill(~edges, 0.0)
-        logp = bigcam_net.log_prob(z, mu, sigma, edges)
+        logp = self._per_edge(bigcam_net.log_prob(z, mu, sigma, edges), edges)
         return where.edges_to_full(z), value, logp
 
     def _score(
@@ -100,9 +111,15 @@ class BiGCAMActorCritic(NetworkPolicy):
         z = where.edges_from_full(actions.float())
         return (
             value,
-            bigcam_net.log_prob(z, mu, sigma, edges),
-            bigcam_net.entropy(sigma, edges),
+            self._per_edge(bigcam_net.log_prob(z, mu, sigma, edges), edges),
+            self._per_edge(bigcam_net.entropy(sigma, edges), edges),
         )
+
+    def _per_edge(self, total: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
+        """``total`` (B,) as is (``log_prob="sum"``) or per feasible edge (``"mean"``)."""
+        if self.log_prob == "sum":
+            return total
+        return total / edges.sum((-2, -1)).clamp_min(1).to(total.dtype)
 
     def _value(self, x: ModelInputs) -> torch.Tensor:
         return self.net(x)[2]
@@ -149,6 +166,6 @@ def learned_model() -> LearnedModel:
         imitation=imitation,
         greedy=greedy,
         arch=dict(ARCH),
-        policy_options=("exploration", "epsilon", "greedy"),
+        policy_options=("exploration", "epsilon", "greedy", "log_prob"),
         description="BiG-CAM: an incentive network giving the bigraph weights",
     )
