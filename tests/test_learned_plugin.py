@@ -250,4 +250,4 @@ def test_the_builtin_models_register_as_learned_models_too() -> None:
     capam, bigcam = (registry.create("learned", name) for name in ("capam", "bigcam"))
     assert (capam.action, bigcam.action) == ("task", "bigraph")
     assert capam.policy is mrta_plugins.capam.learned.CapAMActorCritic
-    assert bigcam.policy_options == ("exploration", "epsilon", "greedy")
+    assert bigcam.policy_options == ("exploration", "epsilon", "greedy", "log_prob")
