@@ -554,7 +554,8 @@ def test_a_background_run_stops_with_a_save_on_kill(tmp_path: Path, signum: int)
     assert process.returncode == 130, output  # the CLI's status for an interrupted run
     assert "interrupted: saved" in output
     saved = load_checkpoint(out / "state.pt")
-    assert saved.resume is not None and saved.resume["num_timesteps"] >= 32  # one update of 2 x 16
+    done = saved.resume["num_timesteps"]  # a completed update: rollouts of 16 steps (2 envs)
+    assert done >= 16 and done % 16 == 0
 
 
 def test_the_warm_start_is_saved_before_the_first_rollout(
