@@ -82,7 +82,7 @@ def plot(curves: Sequence[Curve], path: str | os.PathLike[str], window: int = 10
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from mrta.files import atomic_write
+    from mrta.bench.plots import save_figure
 
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for k, c in enumerate(curves):
@@ -100,7 +100,6 @@ def plot(curves: Sequence[Curve], path: str | os.PathLike[str], window: int = 10
     bottom.set_ylabel("env steps / s (overall)")
     bottom.grid(alpha=0.3)
     fig.tight_layout()
-    out = Path(path)
-    atomic_write(out, lambda f: fig.savefig(f, format="png", dpi=110), binary=True)
+    out = save_figure(fig, path)
     plt.close(fig)
     return out

@@ -319,17 +319,17 @@ def run_candidates(folder_or_files: Sequence[str | os.PathLike[str]]) -> list[Pa
             found.append(p)
         else:
             raise ValueError(f"checkpoints: {p} is neither a checkpoint file nor a folder")
-    out: list[Path] = []
+    out: list[tuple[int, Path]] = []
     seen: set[Path] = set()
-    steps_seen: dict[int, Path] = {}
+    steps_seen: set[int] = set()
     for p in found:
-        steps = checkpoint_steps(p)
+        steps = checkpoint_steps(p)  # reads the file: once per candidate
         if p.resolve() in seen or (p.name == "model.pt" and steps in steps_seen):
             continue
         seen.add(p.resolve())
-        steps_seen.setdefault(steps, p)
-        out.append(p)
-    return sorted(out, key=checkpoint_steps)
+        steps_seen.add(steps)
+        out.append((steps, p))
+    return [p for _, p in sorted(out, key=lambda item: item[0])]
 
 
 def ship(checkpoint: str | os.PathLike[str], out: str | os.PathLike[str]) -> Path:
@@ -350,7 +350,7 @@ def plot(validation: Validation, path: str | os.PathLike[str]) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from mrta.files import atomic_write
+    from mrta.bench.plots import save_figure
 
     order = sorted(validation.candidates, key=lambda c: c.steps)
     steps = [max(c.steps, 1) for c in order]
@@ -370,7 +370,6 @@ def plot(validation: Validation, path: str | os.PathLike[str]) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    out = Path(path)
-    atomic_write(out, lambda f: fig.savefig(f, format="png", dpi=120), binary=True)
+    out = save_figure(fig, path, dpi=120)
     plt.close(fig)
     return out
