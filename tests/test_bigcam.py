@@ -307,3 +307,36 @@ def test_a_v1_plugin_weights_equal_the_sb3_policys_on_variants() -> None:
         obs, _, _, _ = env.step(action)
     nearest = Allocator(incentive=BiGCAMIncentive(network=v1, bigraph="nearest", peers=2))
     assert 0.0 <= nearest.run(generate_scenario(30, 6, seed=3, **variants)).completion_rate <= 1
+
+
+def test_the_expert_prior_starts_as_bigmrta_and_learns_residuals() -> None:
+    from mrta_plugins.bigmrta import ExpertIncentive
+
+    torch.manual_seed(6)
+    prior = BiGCAMNet(hidden=16, heads=2, task_features=5, robot_features=8, prior="expert")
+    assert prior.arch["prior"] == "expert"
+    assert "prior" not in BiGCAMNet(hidden=16, heads=2).arch  # the paper's dict, unchanged
+    inc = BiGCAMIncentive(network=prior.eval())
+    for state, _ in random_states(40, 5, 3, seed=7):
+        mu, sigma, edges = inc.distribution(state)
+        assert np.ptp(sigma[edges]) == 0  # one sigma on every edge
+        expert = ExpertIncentive(alpha="deadline").weights(state)
+        on = edges & (expert > 0)
+        ratio = inc.weights(state)[on] / expert[on]
+        np.testing.assert_allclose(ratio, ratio[0], rtol=1e-5)  # the expert's, up to scale
+    # Its gradients reach the score projections: PPO can move it off the expert.
+    state = next(random_states(40, 5, 1, seed=8))[0]
+    mu, sigma, _ = prior.train()(from_state(state, observation="v1"))
+    (mu.sum() + sigma.sum()).backward()
+    assert prior.mean_decoder.w_q.weight.grad.abs().sum() > 0
+    assert prior.std_decoder.w_q.weight.grad.abs().sum() > 0
+    # The option survives a checkpoint.
+    back = BiGCAMNet(**prior.arch)
+    assert back.prior == "expert" and back.arch == prior.arch
+
+
+def test_the_expert_prior_is_checked() -> None:
+    with pytest.raises(ValueError, match="prior = 'learned' must be one of none, expert"):
+        BiGCAMNet(hidden=16, heads=2, task_features=5, robot_features=8, prior="learned")
+    with pytest.raises(ValueError, match="prior = 'expert' reads observation v1"):
+        BiGCAMNet(hidden=16, heads=2, prior="expert")

@@ -5,6 +5,7 @@ start."""
 from __future__ import annotations
 
 import csv
+import json
 import signal
 import subprocess
 import sys
@@ -274,6 +275,7 @@ def test_config_errors_name_the_option(tmp_path: Path) -> None:
         ({"tasks": 10**7}, "tasks: 10000000 must be at most"),
         ({"arch": [1, 2]}, "arch"),
         ({"log_prob": "max"}, "log_prob: 'max' must be 'sum' or 'mean'"),
+        ({"expert_fit": "policy"}, "expert_fit: 'policy' must be 'all' or 'value'"),
     ]:
         with pytest.raises(ValueError, match=name):
             tiny_config(change.pop("model", "capam"), tmp_path, **change).validate()
@@ -316,6 +318,25 @@ def test_warm_start_agrees_with_the_expert(cls: type, precision: str, expert_dat
     assert report["heldout_episodes"] == 3 and report["fit_states"] > 0
     assert report["agreement"] >= max(0.25, 2 * report["agreement_random"]), report
     assert 0 <= report["agreement_exact"] <= report["agreement"]
+
+
+def test_a_value_only_warm_start_fits_the_critic_and_leaves_the_policy() -> None:
+    # fit="value" (--expert-fit value): the critic learns the expert's returns, the policy of
+    # a network that starts as the expert (BiG-CAM prior="expert") stays exactly the expert.
+    data = collect_expert_states(30, 4, episodes=8, seed=12, observation="v1")
+    torch.manual_seed(1)
+    net = BiGCAMNet(hidden=16, heads=2, task_features=5, robot_features=8, prior="expert")
+    x = data.inputs(np.arange(len(data)))
+    before_mu, before_sigma, before_value = (t.detach() for t in net.eval()(x))
+    error_before = float(((before_value - torch.as_tensor(data.returns)) ** 2).mean())
+    report = warm_start(net, data, model="bigcam", epochs=4, lr=3e-3, seed=0, fit="value")
+    mu, sigma, value = (t.detach() for t in net.eval()(x))
+    torch.testing.assert_close(mu, before_mu, rtol=0, atol=0)
+    torch.testing.assert_close(sigma, before_sigma, rtol=0, atol=0)
+    assert float(((value - torch.as_tensor(data.returns)) ** 2).mean()) < error_before
+    assert report["fit"] == "value" and report["agreement"] >= 0.99, report
+    with pytest.raises(ValueError, match="fit: 'policy' must be one of all, value"):
+        warm_start(net, data, model="bigcam", fit="policy")
 
 
 def test_warm_start_refuses_an_unknown_precision(expert_data) -> None:
@@ -591,3 +612,48 @@ def test_the_warm_start_is_saved_before_the_first_rollout(
     a = load_checkpoint(tmp_path / "whole" / "model.pt").weights
     b = load_checkpoint(tmp_path / "split" / "model.pt").weights
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_the_cli_trains_the_expert_prior_with_a_value_only_warm_start(tmp_path: Path) -> None:
+    out = tmp_path / "prior"
+    argv = [
+        "train",
+        "bigcam",
+        "--arch",
+        "prior=expert",
+        "--hidden",
+        "16",
+        "--heads",
+        "2",
+        "--tasks",
+        "15",
+        "--robots",
+        "3",
+        "--steps",
+        "64",
+        "--n-envs",
+        "2",
+        "--n-steps",
+        "32",
+        "--batch-size",
+        "32",
+        "--epochs",
+        "1",
+        "--init-from-expert",
+        "--expert-episodes",
+        "3",
+        "--expert-epochs",
+        "1",
+        "--expert-fit",
+        "value",
+        "--threads",
+        "1",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
+    assert main(argv) == 0
+    config = json.loads((out / "config.json").read_text())["config"]
+    assert config["expert_fit"] == "value" and config["arch"]["prior"] == "expert"
+    warm = load_checkpoint(out / "state.pt").training["warm_start"]
+    assert warm["fit"] == "value" and warm["agreement"] >= 0.99

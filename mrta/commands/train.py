@@ -235,6 +235,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     c.add_argument(
         "--expert-epochs", type=positive_int, default=20, help="epochs of the warm start fit (20)"
     )
+    c.add_argument(
+        "--expert-fit",
+        choices=("all", "value"),
+        default="all",
+        help="what the warm start fits: the imitation and the value (all), or the value alone "
+        "(value: for a network that starts as the expert, bigcam --arch prior=expert)",
+    )
     p.add_argument(
         "--threads", type=nonnegative_int, default=0, help="torch CPU threads (0: torch's default)"
     )
@@ -315,6 +322,7 @@ def run(args: argparse.Namespace) -> int:
             init_from_expert=args.init_from_expert,
             expert_episodes=args.expert_episodes,
             expert_epochs=args.expert_epochs,
+            expert_fit=args.expert_fit,
             threads=args.threads,
         )
         result = training.train(config, progress=progress)

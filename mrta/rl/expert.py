@@ -355,6 +355,10 @@ def _size_batches(
     return [order[s : s + batch_size] for s in range(0, order.size, batch_size)]
 
 
+#: What a warm start fits: the imitation loss and the value, or the value alone.
+WARM_START_FITS = ("all", "value")
+
+
 def warm_start(
     net: nn.Module,
     data: ExpertData,
@@ -370,6 +374,7 @@ def warm_start(
     seed: int = 0,
     log: Any = None,
     precision: str = "fp32",
+    fit: str = "all",
 ) -> dict[str, Any]:
     """Fit ``net`` (in place) on the expert's states; returns the report (JSON-ready).
 
@@ -388,9 +393,14 @@ def warm_start(
         precision: ``"fp32"``, or ``"bf16"`` for the forward passes under CPU autocast
             (bfloat16 matrix products, as in PPO with ``--precision bf16``; the losses, the
             weights and Adam stay float32).
+        fit: ``"all"``: the imitation loss and the value; ``"value"``: the value alone (the
+            critic is calibrated on the expert's returns and the policy's output is left as it
+            is: for a network that starts as the expert, BiG-CAM's ``prior="expert"``).
     """
     if precision not in ("fp32", "bf16"):
         raise ValueError(f"precision: {precision!r} must be 'fp32' or 'bf16'")
+    if fit not in WARM_START_FITS:
+        raise ValueError(f"fit: {fit!r} must be one of {', '.join(WARM_START_FITS)}")
     learned = learned_model(model) if isinstance(model, str) else model
     if learned.imitation is None:
         raise ValueError(
@@ -417,7 +427,7 @@ def warm_start(
                 imitation, values = learned.imitation(net, batch)
             imitation, values = imitation.float(), values.float()
             value = ((values - batch.returns) ** 2).mean()
-            loss = imitation + value_coef * value
+            loss = value_coef * value if fit == "value" else imitation + value_coef * value
             optimizer.zero_grad()
             loss.backward()
             nn.utils.clip_grad_norm_(net.parameters(), 1.0)
@@ -446,6 +456,7 @@ def warm_start(
         "epochs": epochs,
         "lr": lr,
         "precision": precision,
+        "fit": fit,
         "hinge": hinge,
         "std_target": std_target,
         "imitation_loss": losses[-1] if losses else None,

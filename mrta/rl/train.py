@@ -176,6 +176,7 @@ class TrainConfig:
     expert_episodes: int = 100
     expert_epochs: int = 20
     expert_lr: float = 1e-3
+    expert_fit: str = "all"
     threads: int = 0
     observation: str | None = None
     mix: Any = None
@@ -231,6 +232,8 @@ class TrainConfig:
             raise ValueError(f"greedy: {self.greedy!r} must be 'mean' or 'median'")
         if self.log_prob not in ("sum", "mean"):
             raise ValueError(f"log_prob: {self.log_prob!r} must be 'sum' or 'mean'")
+        if self.expert_fit not in ("all", "value"):
+            raise ValueError(f"expert_fit: {self.expert_fit!r} must be 'all' or 'value'")
         if self.vec not in VECS:
             raise ValueError(f"vec: {self.vec!r} must be one of {', '.join(VECS)}")
         if self.precision not in PRECISIONS:
@@ -1228,6 +1231,7 @@ def _warm_start(
         seed=config.seed,
         log=log,
         precision=config.precision,
+        fit=config.expert_fit,
     )
     if report["agreement"] is None:
         log(f"warm start: done in {report['seconds']:.0f} s (the model gives no greedy output)")

@@ -8,6 +8,13 @@
     W_ri ~ LogNormal(mu_ri, sigma_ri) on the feasible edges, 0 elsewhere
     value V = MLP([mean F^T, mean F^R, t])
 
+With ``prior="expert"`` (opt-in; observation v1) the mean is a correction to the expert:
+``mu = log omega_expert + M tanh(U_mu / M)`` (:func:`mrta.nn.prior.expert_log_incentive`, the
+log of BiG-MRTA's weights with alpha = H up to a constant), and both decoders' score
+projections start at zero, so that an untrained network has mu = the expert's log-weights and
+one sigma on every edge: its deterministic matching is BiG-MRTA's (alpha = H) and PPO learns
+residuals around it (docs/learned.md, "The expert prior").
+
 ``mu`` and ``sigma`` are the parameters of the underlying normal (log W ~ N(mu, sigma^2)).
 A robot's glimpse attends to the tasks it can serve (its feasibility row; all live tasks if
 none). The evaluation weight is the LogNormal mean ``exp(mu + sigma^2 / 2)`` (the paper: "the
@@ -26,6 +33,7 @@ from mrta.features import ROBOT_FEATURES, TASK_FEATURES, observation_of
 from mrta.nn.attention import AttentionDecoder, DecoderKeys
 from mrta.nn.gcaps import GCAPSEncoder, masked_mean
 from mrta.nn.inputs import ModelInputs, robot_node_features, task_node_features
+from mrta.nn.prior import expert_log_incentive
 from mrta.rl.learned import check_architecture
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -43,6 +51,8 @@ ARCH_LIMITS = {
 }
 #: Offset of the std decoder's logit, so that an untrained model starts with sigma ~ 0.25.
 _STD_OFFSET = 2.0
+#: What the mean decoder's output is added to: nothing (the paper) or the expert's log-weights.
+PRIORS = ("none", "expert")
 
 
 class BiGCAMTasks(NamedTuple):
@@ -64,6 +74,8 @@ class BiGCAMNet(nn.Module):
         std_min, std_max: bounds of sigma (0.01, 2).
         task_features, robot_features: the input feature widths: 4 and 5 read observation v0,
             5 and 8 read v1 (:func:`mrta.features.feature_sizes`).
+        prior: "none" (the paper: mu = M tanh(U_mu / M)) or "expert" (mu = the expert's
+            log-weights + M tanh(U_mu / M), starting at the expert; observation v1 only).
     """
 
     kind = "bigcam"
@@ -80,9 +92,10 @@ class BiGCAMNet(nn.Module):
         std_max: float = 2.0,
         task_features: int = TASK_FEATURES,
         robot_features: int = ROBOT_FEATURES,
+        prior: str = "none",
     ) -> None:
         super().__init__()
-        self.arch = {
+        self.arch: dict[str, object] = {
             "hidden": hidden,
             "layers": layers,
             "powers": powers,
@@ -94,6 +107,13 @@ class BiGCAMNet(nn.Module):
             "task_features": task_features,
             "robot_features": robot_features,
         }
+        if prior not in PRIORS:
+            raise ValueError(
+                f"bigcam architecture: prior = {prior!r} must be one of {', '.join(PRIORS)}"
+            )
+        if prior != "none":  # the paper's networks keep their architecture dict as it was
+            self.arch["prior"] = prior
+        self.prior = prior
         check_architecture(
             "bigcam",
             self.arch,
@@ -118,6 +138,11 @@ class BiGCAMNet(nn.Module):
             self.observation = observation_of(task_features, robot_features)
         except ValueError as exc:
             raise ValueError(f"bigcam architecture: {exc}") from None
+        if prior == "expert" and self.observation != "v1":
+            raise ValueError(
+                "bigcam architecture: prior = 'expert' reads observation v1 (task_features = 5, "
+                f"robot_features = 8), not {self.observation}"
+            )
         self.task_encoder = GCAPSEncoder(task_features, hidden, layers, powers, hops)
         self.robot_encoder = GCAPSEncoder(robot_features, hidden, layers, powers, hops)
         self.mean_decoder = AttentionDecoder(hidden, heads)
@@ -125,6 +150,11 @@ class BiGCAMNet(nn.Module):
         self.value_head = nn.Sequential(
             nn.Linear(2 * hidden + 1, hidden), nn.Tanh(), nn.Linear(hidden, 1)
         )
+        if prior == "expert":
+            # Zero score projections: the correction and the std logit start at 0 on every
+            # edge (their gradients are not zero: d score / d w_q = glimpse x key).
+            nn.init.zeros_(self.mean_decoder.w_q.weight)
+            nn.init.zeros_(self.std_decoder.w_q.weight)
 
     def encode_tasks(self, x: ModelInputs) -> BiGCAMTasks:
         """The Task Graph Encoder's output and the decoders' key projections (cacheable)."""
@@ -145,6 +175,8 @@ class BiGCAMNet(nn.Module):
         u_mu = self.mean_decoder(robots, tasks.mean_keys, glimpse)
         u_sigma = self.std_decoder(robots, tasks.std_keys, glimpse)
         mu = self.mean_clip * torch.tanh(u_mu / self.mean_clip)
+        if self.prior == "expert":
+            mu = mu + expert_log_incentive(x)
         sigma = self.std_min + (self.std_max - self.std_min) * torch.sigmoid(u_sigma - _STD_OFFSET)
         value = self.value_head(
             torch.cat([tasks.pooled, masked_mean(robots, x.robot_mask), x.time], -1)

@@ -1,0 +1,57 @@
+"""The expert's incentive recomputed from the scale-free v1 inputs: a prior for learned models.
+
+BiG-MRTA's incentive (docs/problem.md, section 2.1) is
+``omega_ri = max(0, l_ri) exp(-t_i^r / alpha)`` with the range margin
+``l_ri = Delta_r - (d_ri + d_i0)`` and ``t_i^r`` the time robot r reaches task i going there
+next. Every quantity in it is a plain function of the v1 features (docs/env.md): positions are
+relative to the depot in units of ``L = v H``, range in units of L, ``t_next`` in units of H and
+a robot's speed in units of the fleet's mean v, so in those units
+
+    l_ri / L = range_r - |p_r - p_i| - |p_i|
+    t_i^r / H = t_next_r + |p_r - p_i| / (v_r / v)
+
+and with ``alpha = H`` (BiG-MRTA's scale-free time scale, ``alpha="deadline"``: the latest
+released deadline, the H of the observation) ``log omega_ri = log(l_ri / L) - t_i^r / H + log L``.
+The constant ``log L`` does not change a matching (scaling every weight by L), so
+:func:`expert_log_incentive` is, up to float rounding and the v1 range clip (a range beyond what
+the robot can drive by H reads as ``v_r H``), the log of BiG-MRTA's weights with
+``alpha="deadline"``.
+
+A learned incentive that adds its output to this prior (``prior="expert"`` of BiG-CAM) starts
+as the expert and learns corrections to it: residual policy learning.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from mrta.nn.inputs import ModelInputs
+
+#: The smallest range margin (units of L) whose log is taken: a feasible edge with no margin
+#: left gets log(1e-6) = -13.8 (the expert's weight there is ~0) instead of -inf.
+MARGIN_FLOOR = 1e-6
+#: The smallest speed ratio v_r / v divided by (padding and retired robots read 0).
+SPEED_FLOOR = 1e-6
+
+
+def expert_log_incentive(x: ModelInputs) -> torch.Tensor:
+    """(B, R, T) float32: ``log`` of BiG-MRTA's incentive (``alpha = H``) up to ``log L``.
+
+    Reads observation v1 inputs (task features ``x, y, deadline, unreserved, release``; robot
+    features ``x, y, range, payload, capacity, speed, t_next, t_next - t``); finite
+    everywhere, meaningful on the bigraph's edges. Computed in float32 outside autocast.
+    """
+    if x.task_features.shape[-1] != 5 or x.robot_features.shape[-1] != 8:
+        raise ValueError(
+            "expert prior: it reads observation v1 (5 task and 8 robot features), got "
+            f"{x.task_features.shape[-1]} and {x.robot_features.shape[-1]}"
+        )
+    with torch.autocast(x.task_features.device.type, enabled=False):
+        tasks = x.task_features.float()
+        robots = x.robot_features.float()
+        task_xy, robot_xy = tasks[..., :2], robots[..., :2]
+        to_task = torch.cdist(robot_xy, task_xy, compute_mode="donot_use_mm_for_euclid_dist")
+        home = torch.linalg.vector_norm(task_xy, dim=-1).unsqueeze(-2)  # (B, 1, T)
+        margin = robots[..., 2:3] - to_task - home
+        arrival = robots[..., 6:7] + to_task / robots[..., 5:6].clamp_min(SPEED_FLOOR)
+        return torch.log(margin.clamp_min(MARGIN_FLOOR)) - arrival

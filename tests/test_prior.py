@@ -1,0 +1,72 @@
+"""mrta.nn.prior: BiG-MRTA's incentive recomputed from the scale-free v1 inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from decision_states import random_states
+
+from mrta import CollectiveTransport, generate_scenario
+from mrta.nn.inputs import from_state
+from mrta.nn.prior import expert_log_incentive
+from mrta_plugins.bigmrta import ExpertIncentive
+
+VARIANTS = {
+    "speed": (0.005, 0.015),
+    "capacity": (4, 8),
+    "release_fraction": 0.5,
+    "failure_fraction": 0.5,
+}
+
+
+def variant_states(count: int, seed: int):
+    """Decision states of a scenario with a mixed fleet, releases and failures."""
+    problem = CollectiveTransport()
+    state = problem.reset(generate_scenario(40, 6, seed=seed, **VARIANTS))
+    rng = np.random.default_rng(seed)
+    for n, (robot, _) in enumerate(problem.decisions(state)):
+        if n >= count:
+            return
+        if n % 5 == 0:
+            yield state
+        feasible = np.flatnonzero(state.feasible[robot])
+        problem.step(state, robot, int(rng.choice(feasible)) + 1 if feasible.size else 0)
+
+
+@pytest.mark.parametrize("source", ["plain", "variants"])
+def test_the_prior_is_the_experts_log_incentive_up_to_one_constant(source: str) -> None:
+    # On every edge with a positive expert weight, prior - log(weight) is the same number in
+    # a state (-log L, L = v H): the matching of exp(prior) is BiG-MRTA's (alpha = H).
+    states = (
+        [s for s, _ in random_states(50, 6, 4, seed=2)]
+        if source == "plain"
+        else list(variant_states(60, seed=4))
+    )
+    assert states
+    for state in states:
+        prior = expert_log_incentive(from_state(state, observation="v1"))[0].double().numpy()
+        assert np.isfinite(prior).all()
+        weights = ExpertIncentive(alpha="deadline").weights(state)
+        edges = state.feasible & (weights > 0)
+        if not edges.any():
+            continue
+        offset = prior[edges] - np.log(weights[edges])
+        assert offset.max() - offset.min() < 1e-5, offset
+        assert offset.mean() < 0  # -log L with L = v H > 1 here (km)
+
+
+def test_the_prior_reads_observation_v1_only() -> None:
+    state = next(random_states(20, 3, 1, seed=1))[0]
+    with pytest.raises(ValueError, match="expert prior: it reads observation v1"):
+        expert_log_incentive(from_state(state, observation="v0"))
+
+
+def test_the_prior_is_computed_in_float32_under_autocast() -> None:
+    state = next(random_states(30, 4, 1, seed=3))[0]
+    x = from_state(state, observation="v1")
+    plain = expert_log_incentive(x)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        mixed = expert_log_incentive(x)
+    assert mixed.dtype == torch.float32
+    torch.testing.assert_close(mixed, plain)
