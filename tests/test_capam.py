@@ -181,3 +181,51 @@ def test_a_v1_plugin_decides_as_the_trained_sb3_policy_on_variants() -> None:
         obs, *_ = env.step(action)
     episode = Allocator(policy=plugin).run(generate_scenario(30, 5, seed=2, **variants))
     assert 0.0 <= episode.completion_rate <= 1.0
+
+
+def test_the_expert_prior_starts_as_bigmrta_and_learns_residuals() -> None:
+    # prior="expert": an untrained network's most probable action is BiG-MRTA's (alpha = H),
+    # with probability sigmoid(2) at any size; the SB3 policy (compacted batches, padded
+    # envs) decides the same; the gain and the pointer get gradients.
+    from mrta.nn.prior import expert_actions
+    from mrta.rl.vecenv import BatchedEnv
+    from mrta_plugins.capam.learned import CapAMActorCritic
+
+    torch.manual_seed(5)
+    prior = CapAMNet(hidden=16, heads=2, task_features=5, robot_features=8, prior="expert")
+    assert prior.arch["prior"] == "expert" and "prior" not in CapAMNet(hidden=16, heads=2).arch
+    prior.eval()
+    for n_tasks, n_robots in ((30, 4), (60, 12)):
+        for state, _ in random_states(n_tasks, n_robots, 3, seed=n_tasks):
+            x = from_state(state, observation="v1")
+            with torch.no_grad():
+                logp, _ = prior(x)
+            expert = int(expert_actions(x)[0])
+            assert int(logp.argmax()) == expert
+            if expert:
+                assert float(logp[0, expert].exp()) == pytest.approx(1 / (1 + np.exp(-2.0)))
+    env = BatchedEnv(1, 25, 4, generator={"release_fraction": 0.5, "failure_fraction": 0.5})
+    policy = CapAMActorCritic(
+        env.observation_space, env.action_space, lambda _: 1e-4, arch=dict(prior.arch)
+    )
+    policy.net.load_state_dict(prior.state_dict())
+    plugin = CapAMPolicy(network=prior)
+    env.seed(2)
+    obs = env.reset()
+    for _ in range(30):
+        action, _ = policy.predict(obs, deterministic=True)
+        state = env.slots[0].state
+        assert int(action[0]) == plugin.decide(state, state.robot)
+        obs, *_ = env.step(action)
+    state = next(random_states(30, 4, 1, seed=9))[0]
+    logp, _ = prior.train()(from_state(state, observation="v1"))
+    logp[0, torch.isfinite(logp[0])].sum().backward()
+    assert prior.prior_gain.grad is not None and prior.decoder.w_q.weight.grad.abs().sum() > 0
+    assert CapAMNet(**prior.arch).prior == "expert"
+
+
+def test_the_expert_prior_is_checked() -> None:
+    with pytest.raises(ValueError, match="prior = 'x' must be one of none, expert"):
+        CapAMNet(hidden=16, heads=2, task_features=5, robot_features=8, prior="x")
+    with pytest.raises(ValueError, match="prior = 'expert' reads observation v1"):
+        CapAMNet(hidden=16, heads=2, prior="expert")

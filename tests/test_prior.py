@@ -9,7 +9,7 @@ from decision_states import random_states
 
 from mrta import CollectiveTransport, generate_scenario
 from mrta.nn.inputs import from_state
-from mrta.nn.prior import expert_log_incentive
+from mrta.nn.prior import expert_actions, expert_log_incentive
 from mrta_plugins.bigmrta import ExpertIncentive
 
 VARIANTS = {
@@ -70,3 +70,47 @@ def test_the_prior_is_computed_in_float32_under_autocast() -> None:
         mixed = expert_log_incentive(x)
     assert mixed.dtype == torch.float32
     torch.testing.assert_close(mixed, plain)
+
+
+def _forced_value(weights: np.ndarray, robot: int, action: int) -> float:
+    """The heaviest matching of ``weights`` in which ``robot`` takes ``action`` (0: none)."""
+    from scipy.optimize import linear_sum_assignment
+
+    forced = weights.copy()
+    forced[robot] = 0.0
+    value = 0.0
+    if action:
+        value = weights[robot, action - 1]
+        forced[:, action - 1] = 0.0
+    r, c = linear_sum_assignment(forced, maximize=True)
+    return value + float(forced[r, c].sum())
+
+
+@pytest.mark.parametrize("source", ["plain", "variants"])
+def test_expert_actions_are_bigmrtas_decisions(source: str) -> None:
+    # The decider's task in a maximum-weight matching of the prior: BiG-MRTA's (alpha = H)
+    # decision, or one as good when robots alike make several matchings optimal.
+    from mrta import Allocator
+
+    states = (
+        [s for s, _ in random_states(40, 6, 6, seed=5)]
+        if source == "plain"
+        else list(variant_states(80, seed=6))
+    )
+    same = 0
+    for state in states:
+        expert = Allocator(incentive=ExpertIncentive(alpha="deadline"))
+        action = int(expert_actions(from_state(state, observation="v1"))[0])
+        chosen = expert.decide(state, state.robot)
+        weights = np.array(ExpertIncentive(alpha="deadline").weights(state))
+        best = _forced_value(weights, state.robot, chosen)
+        assert _forced_value(weights, state.robot, action) >= best * (1 - 1e-5)
+        same += action == chosen
+    assert same >= 0.8 * len(states)
+
+
+def test_expert_actions_send_a_robot_without_an_edge_home() -> None:
+    state = next(random_states(20, 3, 1, seed=1))[0]
+    x = from_state(state, observation="v1")
+    x = x._replace(bigraph_mask=x.bigraph_mask & False)
+    assert int(expert_actions(x)[0]) == 0

@@ -23,6 +23,7 @@ as the expert and learns corrections to it: residual policy learning.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from mrta.nn.inputs import ModelInputs
@@ -55,3 +56,34 @@ def expert_log_incentive(x: ModelInputs) -> torch.Tensor:
         margin = robots[..., 2:3] - to_task - home
         arrival = robots[..., 6:7] + to_task / robots[..., 5:6].clamp_min(SPEED_FLOOR)
         return torch.log(margin.clamp_min(MARGIN_FLOOR)) - arrival
+
+
+def expert_actions(x: ModelInputs) -> torch.Tensor:
+    """(B,) int64: the deciding robot's action under BiG-MRTA (``alpha = H``) in each state:
+    1 + its task in a maximum-weight matching of ``exp(`` :func:`expert_log_incentive` ``)``
+    over the bigraph's edges, or 0 (the depot) when it has no edge or is left unmatched.
+
+    One scipy ``linear_sum_assignment`` per state (no batched solver exists), on the block of
+    robots and tasks that have an edge, as the Allocator matches. Robots alike (all at the
+    depot at t = 0) make several matchings optimal: this returns one of them, which may not
+    be the hungarian matcher's. No gradient flows through it (an input, not a parameter).
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    with torch.no_grad():
+        edges = x.bigraph_mask & x.task_mask.unsqueeze(1) & x.robot_mask.unsqueeze(-1)
+        weights = torch.exp(expert_log_incentive(x)).masked_fill(~edges, 0.0)
+        w, e = weights.double().numpy(), edges.numpy()
+        deciders = x.robot.numpy()
+    out = np.zeros(w.shape[0], dtype=np.int64)
+    for b in range(w.shape[0]):
+        d = int(deciders[b])
+        if not e[b, d].any():
+            continue
+        rows = np.flatnonzero(e[b].any(1))
+        cols = np.flatnonzero(e[b].any(0))
+        r, c = linear_sum_assignment(w[b][np.ix_(rows, cols)], maximize=True)
+        hit = np.flatnonzero(rows[r] == d)
+        if hit.size and w[b, d, cols[c[hit[0]]]] > 0:
+            out[b] = 1 + cols[c[hit[0]]]
+    return torch.from_numpy(out)

@@ -8,6 +8,13 @@
     value V = MLP([mean F^T, c, t])
 
 Output: masked log-probabilities over the 1 + N_T actions (0 = depot, i = task i).
+
+With ``prior="expert"`` (opt-in; observation v1) the logits get a bonus on the expert's action
+(:func:`mrta.nn.prior.expert_actions`: the decider's task in BiG-MRTA's matching, alpha = H):
+``u_a* += log(n) + g`` with n the decider's feasible tasks and g a learned gain (init 2), and
+the pointer's score projection starts at zero, so that an untrained network gives the expert's
+action probability sigmoid(g) = 0.88 at any size (the rest shared by the other actions) and
+PPO learns corrections (docs/learned.md, "The expert prior").
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ from mrta.features import ROBOT_FEATURES, TASK_FEATURES, observation_of
 from mrta.nn.attention import AttentionDecoder, DecoderKeys, MultiHeadAttention
 from mrta.nn.gcaps import GCAPSEncoder, masked_mean
 from mrta.nn.inputs import ModelInputs, robot_node_features, task_node_features
+from mrta.nn.prior import expert_actions
 from mrta.rl.learned import check_architecture
 
 #: The range of each integer hyperparameter: a sanity bound, checked before anything is
@@ -36,6 +44,10 @@ ARCH_LIMITS = {
     "task_features": (1, 64),
     "robot_features": (1, 64),
 }
+#: What the pointer's logits get a bonus from: nothing (the paper) or the expert's action.
+PRIORS = ("none", "expert")
+#: The initial gain g of the expert prior: the expert's action starts at sigmoid(2) = 0.88.
+PRIOR_GAIN = 2.0
 
 
 class CapAMTasks(NamedTuple):
@@ -57,6 +69,8 @@ class CapAMNet(nn.Module):
         clip: tanh clipping C of the pointer logits (10, as Kool et al.).
         task_features, robot_features: the input feature widths: 4 and 5 read observation v0,
             5 and 8 read v1 (:func:`mrta.features.feature_sizes`).
+        prior: "none" (the paper) or "expert" (a bonus on BiG-MRTA's action, starting as the
+            expert; observation v1 only).
     """
 
     kind = "capam"
@@ -71,9 +85,10 @@ class CapAMNet(nn.Module):
         clip: float = 10.0,
         task_features: int = TASK_FEATURES,
         robot_features: int = ROBOT_FEATURES,
+        prior: str = "none",
     ) -> None:
         super().__init__()
-        self.arch = {
+        self.arch: dict[str, object] = {
             "hidden": hidden,
             "layers": layers,
             "powers": powers,
@@ -84,6 +99,13 @@ class CapAMNet(nn.Module):
             "robot_features": robot_features,
         }
         check_architecture("capam", self.arch, ARCH_LIMITS, {"clip": (0.0, 1e3)})
+        if prior not in PRIORS:
+            raise ValueError(
+                f"capam architecture: prior = {prior!r} must be one of {', '.join(PRIORS)}"
+            )
+        if prior != "none":  # the paper's networks keep their architecture dict as it was
+            self.arch["prior"] = prior
+        self.prior = prior
         if hidden % heads:
             raise ValueError(
                 f"capam architecture: hidden = {hidden} must be divisible by heads = {heads}"
@@ -93,6 +115,11 @@ class CapAMNet(nn.Module):
             self.observation = observation_of(task_features, robot_features)
         except ValueError as exc:
             raise ValueError(f"capam architecture: {exc}") from None
+        if prior == "expert" and self.observation != "v1":
+            raise ValueError(
+                "capam architecture: prior = 'expert' reads observation v1 (task_features = 5, "
+                f"robot_features = 8), not {self.observation}"
+            )
         self.clip = float(clip)
         self.task_encoder = GCAPSEncoder(task_features, hidden, layers, powers, hops)
         self.depot_key = nn.Parameter(torch.randn(hidden) / math.sqrt(hidden))
@@ -103,6 +130,11 @@ class CapAMNet(nn.Module):
         self.value_head = nn.Sequential(
             nn.Linear(2 * hidden + 1, hidden), nn.Tanh(), nn.Linear(hidden, 1)
         )
+        if prior == "expert":
+            # The pointer's scores start at 0 (their gradient does not: d score / d w_q =
+            # glimpse x key); the expert's bonus carries the untrained policy.
+            nn.init.zeros_(self.decoder.w_q.weight)
+            self.prior_gain = nn.Parameter(torch.tensor(PRIOR_GAIN))
 
     def encode_tasks(self, x: ModelInputs) -> CapAMTasks:
         """The task graph encoding (cache it while the live tasks' features do not change)."""
@@ -121,9 +153,21 @@ class CapAMNet(nn.Module):
         peers = self.peers(decider.unsqueeze(1), robots, x.robot_mask).squeeze(1)
         context = self.context(torch.cat([tasks.pooled, decider, peers, x.time], -1))
         scores = self.decoder(context.unsqueeze(1), tasks.keys, x.action_mask).squeeze(1)
-        logits = (self.clip * torch.tanh(scores)).masked_fill(~x.action_mask, -math.inf)
+        logits = self.clip * torch.tanh(scores)
+        if self.prior == "expert":
+            logits = logits + self._expert_bonus(x, logits.dtype)
+        logits = logits.masked_fill(~x.action_mask, -math.inf)
         value = self.value_head(torch.cat([tasks.pooled, context, x.time], -1)).squeeze(-1)
         return torch.log_softmax(logits, -1), value.float()
+
+    def _expert_bonus(self, x: ModelInputs, dtype: torch.dtype) -> torch.Tensor:
+        """(B, 1 + T): log(n) + g on the expert's action, 0 elsewhere (n: feasible tasks)."""
+        actions = expert_actions(x).to(x.action_mask.device)
+        feasible = x.action_mask[:, 1:].sum(-1).clamp_min(1).to(torch.float32)
+        bonus = torch.zeros(x.action_mask.shape, dtype=torch.float32, device=actions.device)
+        rows = torch.arange(actions.shape[0], device=actions.device)
+        bonus[rows, actions] = torch.log(feasible) + self.prior_gain.float()
+        return bonus.to(dtype)
 
     def forward(self, x: ModelInputs) -> tuple[torch.Tensor, torch.Tensor]:
         return self.forward_encoded(x, self.encode_tasks(x))
