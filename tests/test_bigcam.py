@@ -176,6 +176,42 @@ def test_epsilon_greedy_mixes_samples_and_means(net: BiGCAMNet) -> None:
         )
 
 
+def test_decider_exploration_samples_the_deciding_robots_row_alone(net: BiGCAMNet) -> None:
+    # exploration="decider": the other robots' rows are their deterministic weights; the
+    # log-probability is the LogNormal density over the decider's feasible edges, the same
+    # when the action is scored again (PPO's ratio), and the entropy counts that row alone.
+    from mrta_plugins.bigcam.learned import BiGCAMActorCritic
+
+    env = TrainingEnv(30, 6, action="bigraph")
+    space = (env.observation_space, env.action_space, lambda _: 1e-4)
+    policy = BiGCAMActorCritic(*space, arch=dict(net.arch), exploration="decider")
+    every = BiGCAMActorCritic(*space, arch=dict(net.arch))
+    policy.net.load_state_dict(net.state_dict())
+    every.net.load_state_dict(net.state_dict())
+    obs, _ = env.reset(seed=1)
+    for _ in range(5):  # a decision of another robot than the first
+        obs, *_ = env.step(env.action_space.sample() * 0)
+    batch = {k: torch.as_tensor(v).unsqueeze(0) for k, v in obs.items()}
+    robot = int(obs["robot"])
+    torch.manual_seed(5)
+    with torch.no_grad():
+        actions, _, logp = policy(batch)
+        greedy, _, _ = policy(batch, deterministic=True)
+        _, logp2, entropy = policy.evaluate_actions(batch, actions)
+        _, _, entropy_all = every.evaluate_actions(batch, actions)
+        mu, sigma, _ = net(from_observation(batch))
+    edges = torch.as_tensor(obs["bigraph_mask"]).bool().unsqueeze(0)
+    moved = (actions != greedy).view(mu.shape)
+    assert moved[0, robot].any() and not moved[0, torch.arange(6) != robot].any()
+    row = torch.zeros_like(edges)
+    row[0, robot] = True
+    w = torch.exp(actions.view(mu.shape))
+    density = torch.distributions.LogNormal(mu, sigma).log_prob(w)
+    torch.testing.assert_close(logp, (density * (edges & row)).sum((-2, -1)), rtol=1e-5, atol=1e-4)
+    torch.testing.assert_close(logp, logp2)
+    assert float(entropy.abs().sum()) < float(entropy_all.abs().sum())
+
+
 def test_never_an_infeasible_choice_over_1000_states(model_path: Path) -> None:
     allocators = [
         Allocator("bigcam", checkpoint=str(model_path), check=True),

@@ -185,10 +185,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     b = p.add_argument_group("exploration (models that take it: bigcam)")
     b.add_argument(
         "--exploration",
-        choices=("sample", "epsilon"),
+        choices=("sample", "epsilon", "decider"),
         default="sample",
-        help="sample every feasible weight (default, exact log-probability) or the "
-        "paper's epsilon-greedy",
+        help="sample every feasible weight (default, exact log-probability), the "
+        "paper's epsilon-greedy, or the deciding robot's row alone (decider)",
     )
     b.add_argument(
         "--epsilon", type=probability, default=0.2, help="epsilon of --exploration epsilon (0.2)"

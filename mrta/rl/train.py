@@ -226,8 +226,10 @@ class TrainConfig:
             raise ValueError(f"ent_coef: {self.ent_coef!r} must be a number >= 0")
         if not 0 <= self.epsilon <= 1:
             raise ValueError(f"epsilon: {self.epsilon!r} must be in [0, 1]")
-        if self.exploration not in ("sample", "epsilon"):
-            raise ValueError(f"exploration: {self.exploration!r} must be 'sample' or 'epsilon'")
+        if self.exploration not in ("sample", "epsilon", "decider"):
+            raise ValueError(
+                f"exploration: {self.exploration!r} must be 'sample', 'epsilon' or 'decider'"
+            )
         if self.greedy not in ("mean", "median"):
             raise ValueError(f"greedy: {self.greedy!r} must be 'mean' or 'median'")
         if self.log_prob not in ("sum", "mean"):

@@ -7,6 +7,9 @@
   ``exploration="sample"``. ``exploration="epsilon"`` is the paper's epsilon-greedy (each edge
   sampled with probability epsilon, else its mean): the action then has no density, and the
   LogNormal density of the action taken is used as the paper's surrogate (biased).
+  ``exploration="decider"`` samples the deciding robot's row alone (the other rows at their
+  deterministic weights): the action is then that row, its log-probability the density over
+  the decider's feasible edges, and the other rows are the robots' bids as the env sees them.
 * :func:`imitation`: the warm start on BiG-MRTA's weights and matching (docs/learned.md).
 * :func:`learned_model`: the :class:`mrta.rl.learned.LearnedModel` the plugin registers.
 """
@@ -27,7 +30,7 @@ from mrta.rl.policies import NetworkPolicy
 from mrta_plugins.bigcam import network as bigcam_net
 from mrta_plugins.bigcam.network import BiGCAMNet
 
-EXPLORATION = ("sample", "epsilon")
+EXPLORATION = ("sample", "epsilon", "decider")
 #: ``mrta train bigcam``'s default hyperparameters (the paper's).
 ARCH = {"hidden": 128, "layers": 2, "powers": 3, "hops": 2, "heads": 8}
 
@@ -35,7 +38,7 @@ ARCH = {"hidden": 128, "layers": 2, "powers": 3, "hops": 2, "heads": 8}
 class BiGCAMActorCritic(NetworkPolicy):
     """BiG-CAM: a LogNormal policy over the feasible bigraph weights.
 
-    Extra keyword arguments: ``exploration`` ("sample" or "epsilon"), ``epsilon`` (0.2),
+    Extra keyword arguments: ``exploration`` ("sample", "epsilon" or "decider"), ``epsilon`` (0.2),
     ``greedy`` ("mean" or "median": the deterministic weights), ``log_prob`` ("sum": the
     LogNormal log-density summed over the feasible edges; "mean": divided by their number,
     so that PPO's ratio is the geometric mean of the per-edge ratios, and the entropy too).
@@ -98,7 +101,10 @@ class BiGCAMActorCritic(NetworkPolicy):
             z = mu + sigma * torch.randn_like(mu)
             if self.exploration == "epsilon":
                 z = torch.where(torch.rand_like(mu) < self.epsilon, z, greedy)
+            elif self.exploration == "decider":
+                z = torch.where(decider_rows(x, mu.shape), z, greedy)
         z = z.masked_fill(~edges, 0.0)
+        edges = self._stochastic(x, edges)
         logp = self._per_edge(bigcam_net.log_prob(z, mu, sigma, edges), edges)
         return where.edges_to_full(z), value, logp
 
@@ -107,13 +113,19 @@ class BiGCAMActorCritic(NetworkPolicy):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         mu, sigma, value = self.net(x)
         mu, sigma = mu.float(), sigma.float()
-        edges = bigcam_net.edge_mask(x)
+        edges = self._stochastic(x, bigcam_net.edge_mask(x))
         z = where.edges_from_full(actions.float())
         return (
             value,
             self._per_edge(bigcam_net.log_prob(z, mu, sigma, edges), edges),
             self._per_edge(bigcam_net.entropy(sigma, edges), edges),
         )
+
+    def _stochastic(self, x: ModelInputs, edges: torch.Tensor) -> torch.Tensor:
+        """The edges the action draws (all, or the decider's row for ``"decider"``)."""
+        if self.exploration != "decider":
+            return edges
+        return edges & decider_rows(x, edges.shape)
 
     def _per_edge(self, total: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
         """``total`` (B,) as is (``log_prob="sum"``) or per feasible edge (``"mean"``)."""
@@ -123,6 +135,12 @@ class BiGCAMActorCritic(NetworkPolicy):
 
     def _value(self, x: ModelInputs) -> torch.Tensor:
         return self.net(x)[2]
+
+
+def decider_rows(x: ModelInputs, shape: torch.Size) -> torch.Tensor:
+    """(B, R, T) bool: True on the deciding robot's row."""
+    rows = torch.arange(shape[-2], device=x.robot.device) == x.robot.unsqueeze(-1)
+    return rows.unsqueeze(-1).expand(shape)
 
 
 def imitation(net: nn.Module, batch: ExpertBatch) -> tuple[torch.Tensor, torch.Tensor]:
