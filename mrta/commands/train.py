@@ -240,7 +240,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         choices=("all", "value"),
         default="all",
         help="what the warm start fits: the imitation and the value (all), or the value alone "
-        "(value: for a network that starts as the expert, bigcam --arch prior=expert)",
+        "(value: for a network that starts as the expert, --arch prior=expert)",
     )
     p.add_argument(
         "--threads", type=nonnegative_int, default=0, help="torch CPU threads (0: torch's default)"

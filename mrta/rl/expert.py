@@ -395,7 +395,7 @@ def warm_start(
             weights and Adam stay float32).
         fit: ``"all"``: the imitation loss and the value; ``"value"``: the value alone (the
             critic is calibrated on the expert's returns and the policy's output is left as it
-            is: for a network that starts as the expert, BiG-CAM's ``prior="expert"``).
+            is: for a network that starts as the expert, ``prior="expert"``).
     """
     if precision not in ("fp32", "bf16"):
         raise ValueError(f"precision: {precision!r} must be 'fp32' or 'bf16'")
