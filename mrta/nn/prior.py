@@ -28,6 +28,8 @@ import torch
 
 from mrta.nn.inputs import ModelInputs
 
+#: What a learned model's output is added to: nothing (the paper) or the expert.
+PRIORS = ("none", "expert")
 #: The smallest range margin (units of L) whose log is taken: a feasible edge with no margin
 #: left gets log(1e-6) = -13.8 (the expert's weight there is ~0) instead of -inf.
 MARGIN_FLOOR = 1e-6
@@ -63,27 +65,34 @@ def expert_actions(x: ModelInputs) -> torch.Tensor:
     1 + its task in a maximum-weight matching of ``exp(`` :func:`expert_log_incentive` ``)``
     over the bigraph's edges, or 0 (the depot) when it has no edge or is left unmatched.
 
-    One scipy ``linear_sum_assignment`` per state (no batched solver exists), on the block of
+    One match of the ``scipy`` matcher per state (no batched solver exists), on the block of
     robots and tasks that have an edge, as the Allocator matches. Robots alike (all at the
     depot at t = 0) make several matchings optimal: this returns one of them, which may not
     be the hungarian matcher's. No gradient flows through it (an input, not a parameter).
     """
-    from scipy.optimize import linear_sum_assignment
+    from mrta import plugins
 
+    matcher = plugins.create("matcher", "scipy")  # stateless: states share nothing
     with torch.no_grad():
         edges = x.bigraph_mask & x.task_mask.unsqueeze(1) & x.robot_mask.unsqueeze(-1)
         weights = torch.exp(expert_log_incentive(x)).masked_fill(~edges, 0.0)
-        w, e = weights.double().numpy(), edges.numpy()
+        w = weights.double().numpy()
         deciders = x.robot.numpy()
     out = np.zeros(w.shape[0], dtype=np.int64)
     for b in range(w.shape[0]):
-        d = int(deciders[b])
-        if not e[b, d].any():
-            continue
-        rows = np.flatnonzero(e[b].any(1))
-        cols = np.flatnonzero(e[b].any(0))
-        r, c = linear_sum_assignment(w[b][np.ix_(rows, cols)], maximize=True)
-        hit = np.flatnonzero(rows[r] == d)
-        if hit.size and w[b, d, cols[c[hit[0]]]] > 0:
-            out[b] = 1 + cols[c[hit[0]]]
+        out[b] = 1 + int(matcher.match(w[b])[deciders[b]])  # unmatched (-1): the depot
     return torch.from_numpy(out)
+
+
+def check_prior(model: str, prior: object, observation: str) -> None:
+    """ValueError unless ``prior`` is one of :data:`PRIORS` and, for ``"expert"``, the
+    network reads observation v1 (``model``: its name, for the message)."""
+    if prior not in PRIORS:
+        raise ValueError(
+            f"{model} architecture: prior = {prior!r} must be one of {', '.join(PRIORS)}"
+        )
+    if prior == "expert" and observation != "v1":
+        raise ValueError(
+            f"{model} architecture: prior = 'expert' reads observation v1 (task_features = 5, "
+            f"robot_features = 8), not {observation}"
+        )

@@ -33,7 +33,7 @@ from mrta.features import ROBOT_FEATURES, TASK_FEATURES, observation_of
 from mrta.nn.attention import AttentionDecoder, DecoderKeys
 from mrta.nn.gcaps import GCAPSEncoder, masked_mean
 from mrta.nn.inputs import ModelInputs, robot_node_features, task_node_features
-from mrta.nn.prior import expert_log_incentive
+from mrta.nn.prior import check_prior, expert_log_incentive
 from mrta.rl.learned import check_architecture
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -51,8 +51,6 @@ ARCH_LIMITS = {
 }
 #: Offset of the std decoder's logit, so that an untrained model starts with sigma ~ 0.25.
 _STD_OFFSET = 2.0
-#: What the mean decoder's output is added to: nothing (the paper) or the expert's log-weights.
-PRIORS = ("none", "expert")
 
 
 class BiGCAMTasks(NamedTuple):
@@ -107,10 +105,6 @@ class BiGCAMNet(nn.Module):
             "task_features": task_features,
             "robot_features": robot_features,
         }
-        if prior not in PRIORS:
-            raise ValueError(
-                f"bigcam architecture: prior = {prior!r} must be one of {', '.join(PRIORS)}"
-            )
         if prior != "none":  # the paper's networks keep their architecture dict as it was
             self.arch["prior"] = prior
         self.prior = prior
@@ -138,11 +132,7 @@ class BiGCAMNet(nn.Module):
             self.observation = observation_of(task_features, robot_features)
         except ValueError as exc:
             raise ValueError(f"bigcam architecture: {exc}") from None
-        if prior == "expert" and self.observation != "v1":
-            raise ValueError(
-                "bigcam architecture: prior = 'expert' reads observation v1 (task_features = 5, "
-                f"robot_features = 8), not {self.observation}"
-            )
+        check_prior("bigcam", prior, self.observation)
         self.task_encoder = GCAPSEncoder(task_features, hidden, layers, powers, hops)
         self.robot_encoder = GCAPSEncoder(robot_features, hidden, layers, powers, hops)
         self.mean_decoder = AttentionDecoder(hidden, heads)

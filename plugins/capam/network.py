@@ -29,7 +29,7 @@ from mrta.features import ROBOT_FEATURES, TASK_FEATURES, observation_of
 from mrta.nn.attention import AttentionDecoder, DecoderKeys, MultiHeadAttention
 from mrta.nn.gcaps import GCAPSEncoder, masked_mean
 from mrta.nn.inputs import ModelInputs, robot_node_features, task_node_features
-from mrta.nn.prior import expert_actions
+from mrta.nn.prior import check_prior, expert_actions
 from mrta.rl.learned import check_architecture
 
 #: The range of each integer hyperparameter: a sanity bound, checked before anything is
@@ -44,8 +44,6 @@ ARCH_LIMITS = {
     "task_features": (1, 64),
     "robot_features": (1, 64),
 }
-#: What the pointer's logits get a bonus from: nothing (the paper) or the expert's action.
-PRIORS = ("none", "expert")
 #: The initial gain g of the expert prior: the expert's action starts at sigmoid(2) = 0.88.
 PRIOR_GAIN = 2.0
 
@@ -99,10 +97,6 @@ class CapAMNet(nn.Module):
             "robot_features": robot_features,
         }
         check_architecture("capam", self.arch, ARCH_LIMITS, {"clip": (0.0, 1e3)})
-        if prior not in PRIORS:
-            raise ValueError(
-                f"capam architecture: prior = {prior!r} must be one of {', '.join(PRIORS)}"
-            )
         if prior != "none":  # the paper's networks keep their architecture dict as it was
             self.arch["prior"] = prior
         self.prior = prior
@@ -115,11 +109,7 @@ class CapAMNet(nn.Module):
             self.observation = observation_of(task_features, robot_features)
         except ValueError as exc:
             raise ValueError(f"capam architecture: {exc}") from None
-        if prior == "expert" and self.observation != "v1":
-            raise ValueError(
-                "capam architecture: prior = 'expert' reads observation v1 (task_features = 5, "
-                f"robot_features = 8), not {self.observation}"
-            )
+        check_prior("capam", prior, self.observation)
         self.clip = float(clip)
         self.task_encoder = GCAPSEncoder(task_features, hidden, layers, powers, hops)
         self.depot_key = nn.Parameter(torch.randn(hidden) / math.sqrt(hidden))
