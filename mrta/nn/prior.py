@@ -65,22 +65,32 @@ def expert_actions(x: ModelInputs) -> torch.Tensor:
     1 + its task in a maximum-weight matching of ``exp(`` :func:`expert_log_incentive` ``)``
     over the bigraph's edges, or 0 (the depot) when it has no edge or is left unmatched.
 
-    One match of the ``scipy`` matcher per state (no batched solver exists), on the block of
-    robots and tasks that have an edge, as the Allocator matches. Robots alike (all at the
-    depot at t = 0) make several matchings optimal: this returns one of them, which may not
-    be the hungarian matcher's. No gradient flows through it (an input, not a parameter).
+    One scipy ``linear_sum_assignment`` per state (no batched solver exists), on the block of
+    robots and tasks that have an edge (:func:`mrta.bigraph.edge_lines`, as the Allocator and
+    the ``scipy`` matcher; the registry's matchers are a layer mrta.nn does not import).
+    Robots alike (all at the depot at t = 0) make several matchings optimal: this returns one
+    of them, which may not be the hungarian matcher's. No gradient flows through it (an
+    input, not a parameter).
     """
-    from mrta import plugins
+    from scipy.optimize import linear_sum_assignment
 
-    matcher = plugins.create("matcher", "scipy")  # stateless: states share nothing
+    from mrta.bigraph import edge_lines
+
     with torch.no_grad():
         edges = x.bigraph_mask & x.task_mask.unsqueeze(1) & x.robot_mask.unsqueeze(-1)
         weights = torch.exp(expert_log_incentive(x)).masked_fill(~edges, 0.0)
-        w = weights.double().numpy()
+        w, e = weights.double().numpy(), edges.numpy()
         deciders = x.robot.numpy()
     out = np.zeros(w.shape[0], dtype=np.int64)
     for b in range(w.shape[0]):
-        out[b] = 1 + int(matcher.match(w[b])[deciders[b]])  # unmatched (-1): the depot
+        d = int(deciders[b])
+        if not e[b, d].any():
+            continue  # no edge: the depot
+        rows, cols = edge_lines(e[b])
+        r, c = linear_sum_assignment(w[b][np.ix_(rows, cols)], maximize=True)
+        hit = np.flatnonzero(rows[r] == d)
+        if hit.size and w[b, d, cols[c[hit[0]]]] > 0:
+            out[b] = 1 + cols[c[hit[0]]]
     return torch.from_numpy(out)
 
 
