@@ -212,6 +212,27 @@ def test_decider_exploration_samples_the_deciding_robots_row_alone(net: BiGCAMNe
     assert float(entropy.abs().sum()) < float(entropy_all.abs().sum())
 
 
+@pytest.mark.parametrize("prior", ["none", "expert"])
+def test_the_decider_row_alone_is_that_row_of_the_full_output(prior: str) -> None:
+    # decider_row decodes one query instead of R: the same mu, sigma and value as the full
+    # forward's row x.robot, in a batch of states with different deciders.
+    torch.manual_seed(3)
+    net = BiGCAMNet(hidden=16, heads=4, task_features=5, robot_features=8, prior=prior)
+    for p in net.parameters():  # the prior's zero projections would hide a wrong row
+        torch.nn.init.normal_(p, std=0.3)
+    states = [from_state(s, r, observation="v1") for s, r in random_states(30, 5, 6, seed=8)]
+    x = ModelInputs(*(torch.cat(parts) for parts in zip(*states, strict=True)))
+    assert len(set(x.robot.tolist())) > 1
+    with torch.no_grad():
+        mu, sigma, value = net(x)
+        mu_row, sigma_row, value_row = net.decider_row(x)
+    rows = torch.arange(mu.shape[0])
+    assert mu_row.shape == (mu.shape[0], 1, mu.shape[-1])
+    torch.testing.assert_close(mu_row[:, 0], mu[rows, x.robot], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(sigma_row[:, 0], sigma[rows, x.robot], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(value_row, value)
+
+
 def test_never_an_infeasible_choice_over_1000_states(model_path: Path) -> None:
     allocators = [
         Allocator("bigcam", checkpoint=str(model_path), check=True),

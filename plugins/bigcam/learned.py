@@ -111,10 +111,17 @@ class BiGCAMActorCritic(NetworkPolicy):
     def _score(
         self, x: ModelInputs, where: Compaction, actions: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        mu, sigma, value = self.net(x)
-        mu, sigma = mu.float(), sigma.float()
-        edges = self._stochastic(x, bigcam_net.edge_mask(x))
         z = where.edges_from_full(actions.float())
+        if self.exploration == "decider":
+            # Only the decider's row is drawn: decode that row alone (one query, not R).
+            mu, sigma, value = self.net.decider_row(x)
+            rows = torch.arange(z.shape[0], device=z.device)
+            z = z[rows, x.robot].unsqueeze(1)
+            edges = bigcam_net.edge_mask(x)[rows, x.robot].unsqueeze(1)
+        else:
+            mu, sigma, value = self.net(x)
+            edges = bigcam_net.edge_mask(x)
+        mu, sigma = mu.float(), sigma.float()
         return (
             value,
             self._per_edge(bigcam_net.log_prob(z, mu, sigma, edges), edges),

@@ -156,17 +156,28 @@ class BiGCAMNet(nn.Module):
         )
 
     def forward_encoded(
-        self, x: ModelInputs, tasks: BiGCAMTasks
+        self, x: ModelInputs, tasks: BiGCAMTasks, decider_only: bool = False
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(B, R, T) mu and sigma of log W, and (B,) values."""
+        """(B, R, T) mu and sigma of log W, and (B,) values.
+
+        ``decider_only``: (B, 1, T) mu and sigma of the deciding robot's row ``x.robot`` alone,
+        the same numbers as that row of the full output (a robot's decoding attends to the
+        tasks only, so the other rows do not enter it) at the decoders' cost of one query
+        instead of R: what PPO scores under ``exploration="decider"``.
+        """
         robots = self.robot_encoder(robot_node_features(x), x.robot_mask)
-        edges = x.bigraph_mask & x.task_mask.unsqueeze(1)
+        queries, edges, prior_x = robots, x.bigraph_mask & x.task_mask.unsqueeze(1), x
+        if decider_only:
+            rows = torch.arange(robots.shape[0], device=robots.device)
+            queries = robots[rows, x.robot].unsqueeze(1)  # (B, 1, h)
+            edges = edges[rows, x.robot].unsqueeze(1)  # (B, 1, T)
+            prior_x = x._replace(robot_features=x.robot_features[rows, x.robot].unsqueeze(1))
         glimpse = torch.where(edges.any(-1, keepdim=True), edges, x.task_mask.unsqueeze(1))
-        u_mu = self.mean_decoder(robots, tasks.mean_keys, glimpse)
-        u_sigma = self.std_decoder(robots, tasks.std_keys, glimpse)
+        u_mu = self.mean_decoder(queries, tasks.mean_keys, glimpse)
+        u_sigma = self.std_decoder(queries, tasks.std_keys, glimpse)
         mu = self.mean_clip * torch.tanh(u_mu / self.mean_clip)
         if self.prior == "expert":
-            mu = mu + expert_log_incentive(x)
+            mu = mu + expert_log_incentive(prior_x)
         sigma = self.std_min + (self.std_max - self.std_min) * torch.sigmoid(u_sigma - _STD_OFFSET)
         value = self.value_head(
             torch.cat([tasks.pooled, masked_mean(robots, x.robot_mask), x.time], -1)
@@ -175,6 +186,10 @@ class BiGCAMNet(nn.Module):
 
     def forward(self, x: ModelInputs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         return self.forward_encoded(x, self.encode_tasks(x))
+
+    def decider_row(self, x: ModelInputs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(B, 1, T) mu and sigma of the deciding robot's row, and (B,) values."""
+        return self.forward_encoded(x, self.encode_tasks(x), decider_only=True)
 
 
 def edge_mask(x: ModelInputs) -> torch.Tensor:
