@@ -114,7 +114,7 @@ class BiGCAMActorCritic(NetworkPolicy):
         z = where.edges_from_full(actions.float())
         if self.exploration == "decider":
             # Only the decider's row is drawn: decode that row alone (one query, not R).
-            mu, sigma, value = self.net.decider_row(x)
+            mu, sigma, value = cast(BiGCAMNet, self.net).decider_row(x)
             rows = torch.arange(z.shape[0], device=z.device)
             z = z[rows, x.robot].unsqueeze(1)
             edges = bigcam_net.edge_mask(x)[rows, x.robot].unsqueeze(1)
