@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/training_speed.py             # CapAM, BiG-CAM at 50/6 and 250/60
     .venv/bin/python benchmarks/training_speed.py --models capam --sizes 50/6 --rollout 1024
+    .venv/bin/python benchmarks/training_speed.py --no-old --precision bf16 --long-runs
 
 End to end: every measurement is a fresh ``mrta train`` run (``mrta.rl.train.train``) in its own
 process, of ``--rollouts`` rollouts of ``--rollout`` env steps, each followed by its PPO update
@@ -14,7 +15,9 @@ the counted rollouts, what a long run sustains), all read off the run's own ``cu
 exported with ``git archive`` into a temporary folder and run from there (its own ``mrta`` and
 ``mrta_plugins`` first on ``PYTHONPATH``): its training env (``DummyVecEnv`` of
 ``TrainingEnv``, the v0 observation, the padded network in float32). "new" is this checkout's
-code with ``--vec batched``, the v1 observation, the compacted network, in each ``--precision``.
+code with ``--vec batched``, the v1 observation, the compacted network, in each ``--precision``
+(and, with ``--long-runs``, in bf16 with the expert prior and, for BiG-CAM, the decider-row
+exploration: the settings of the tracked runs).
 Both run the same sizes, envs, rollout, minibatch, epochs and threads, one after the other in
 the same run, on the same machine. The machine may be shared: the numbers are noisy (compare
 old and new within one run, not across runs). Untrained networks (the speed does not depend on
@@ -142,6 +145,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--precision", nargs="+", default=["fp32", "bf16"], help="new code's (fp32 bf16)"
     )
+    p.add_argument(
+        "--long-runs",
+        action="store_true",
+        help="also the tracked long runs' settings (bf16, prior=expert; BiG-CAM exploration "
+        "decider): training/README.md",
+    )
     p.add_argument("--old-ref", default=OLD_REF, help=f"git commit of 'old' ({OLD_REF})")
     p.add_argument("--no-old", action="store_true", help="measure the new code only")
     p.add_argument("--json", type=Path, default=None, help="also write the rows here")
@@ -194,6 +203,13 @@ def main(argv: list[str] | None = None) -> int:
                 for precision in args.precision:
                     new = {"vec": "batched", "observation": "v1", "precision": precision}
                     runs.append((f"new, {precision}", {**base, "new": new}, None))
+                if args.long_runs:
+                    new = {"vec": "batched", "observation": "v1", "precision": "bf16"}
+                    if model == "bigcam":
+                        new["exploration"] = "decider"
+                    arch = {**base["arch"], "prior": "expert"}
+                    label = "new, bf16, prior" + (" + decider" if model == "bigcam" else "")
+                    runs.append((label, {**base, "arch": arch, "new": new}, None))
                 old_overall = None
                 for label, spec, where in runs:
                     r = run_worker(spec, where)

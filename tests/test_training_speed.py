@@ -47,6 +47,20 @@ def test_the_new_code_is_measured_in_each_precision(tmp_path, capsys):
     assert "| capam | 12/3 | new, bf16 |" in printed
 
 
+def test_the_long_runs_settings_are_measured_on_request(tmp_path):
+    bench = load()
+    out = tmp_path / "rows.json"
+    argv = [*TINY, "--models", "capam", "bigcam", "--no-old", "--precision", "bf16"]
+    assert bench.main([*argv, "--long-runs", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert [(r["model"], r["code"]) for r in rows] == [
+        ("capam", "new, bf16"),
+        ("capam", "new, bf16, prior"),
+        ("bigcam", "new, bf16"),
+        ("bigcam", "new, bf16, prior + decider"),
+    ]
+
+
 def _has(ref: str) -> bool:
     found = subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", ref], capture_output=True)
     return found.returncode == 0
