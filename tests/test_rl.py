@@ -276,6 +276,9 @@ def test_config_errors_name_the_option(tmp_path: Path) -> None:
         ({"arch": [1, 2]}, "arch"),
         ({"log_prob": "max"}, "log_prob: 'max' must be 'sum' or 'mean'"),
         ({"expert_fit": "policy"}, "expert_fit: 'policy' must be 'all' or 'value'"),
+        ({"init_from_expert": True, "teacher": "gpt"}, "teacher: .*gpt"),
+        ({"init_from_expert": True, "teacher_options": {"k": -1}}, "teacher: .*k"),
+        ({"teacher_options": [1]}, "teacher_options"),
     ]:
         with pytest.raises(ValueError, match=name):
             tiny_config(change.pop("model", "capam"), tmp_path, **change).validate()
@@ -337,6 +340,59 @@ def test_a_value_only_warm_start_fits_the_critic_and_leaves_the_policy() -> None
     assert report["fit"] == "value" and report["agreement"] >= 0.99, report
     with pytest.raises(ValueError, match="fit: 'policy' must be one of all, value"):
         warm_start(net, data, model="bigcam", fit="policy")
+
+
+def test_a_teachers_decisions_are_recorded_with_bigmrtas_weights() -> None:
+    # teacher=: the teacher plays and its actions are recorded; the weights stay BiG-MRTA's
+    # and each matching is the heaviest one of them in which the decider takes the teacher's
+    # action (BiG-MRTA's own where they agree). BiG-MRTA as the teacher changes nothing.
+    from mrta.rl.expert import forced_matching
+
+    plain = collect_expert_states(20, 3, episodes=3, seed=5)
+    same = collect_expert_states(20, 3, episodes=3, seed=5, teacher=Allocator("bigmrta"))
+    np.testing.assert_array_equal(same.actions, plain.actions)
+    for a, b in zip(same.matching, plain.matching, strict=True):
+        np.testing.assert_array_equal(a, b)
+    teacher = Allocator("feasrnd", seed=3)
+    data = collect_expert_states(20, 3, episodes=3, seed=5, teacher=teacher)
+    again = collect_expert_states(20, 3, episodes=3, seed=5, teacher=Allocator("feasrnd", seed=3))
+    np.testing.assert_array_equal(data.actions, again.actions)  # reset per episode: seeded
+    assert not np.array_equal(data.actions[: plain.actions.size], plain.actions)
+    matcher = Allocator("bigmrta").matcher
+    for obs, action, matching, w in zip(
+        data.observations, data.actions, data.matching, data.weights, strict=True
+    ):
+        robot = int(obs["robot"])
+        assert matching[robot] + 1 == action if action else matching[robot] == -1
+        taken = matching[matching >= 0]
+        assert np.unique(taken).size == taken.size  # a matching: no task twice
+        assert (w[np.flatnonzero(matching >= 0), taken] > 0).all()  # on positive edges
+        np.testing.assert_array_equal(matching, forced_matching(matcher, w, robot, int(action)))
+
+
+def test_a_forced_matching_is_the_heaviest_with_the_deciders_action() -> None:
+    # Brute force on small matrices: no matching with the decider on that action is heavier.
+    import itertools
+
+    from mrta.rl.expert import forced_matching
+
+    rng = np.random.default_rng(0)
+    matcher = Allocator("bigmrta").matcher
+    for _ in range(20):
+        w = rng.random((3, 4)) * (rng.random((3, 4)) < 0.7)
+        robot, action = int(rng.integers(3)), int(rng.integers(5))
+        if action and w[robot, action - 1] == 0:
+            continue
+        found = forced_matching(matcher, w, robot, action)
+        value = sum(w[r, c] for r, c in enumerate(found) if c >= 0)
+        best = 0.0
+        for cols in itertools.product(range(-1, 4), repeat=3):
+            taken = [c for c in cols if c >= 0]
+            if len(set(taken)) < len(taken) or cols[robot] != action - 1:
+                continue
+            if all(c < 0 or w[r, c] > 0 for r, c in enumerate(cols)):
+                best = max(best, sum(w[r, c] for r, c in enumerate(cols) if c >= 0))
+        assert value == pytest.approx(best)
 
 
 def test_warm_start_refuses_an_unknown_precision(expert_data) -> None:
@@ -657,3 +713,22 @@ def test_the_cli_trains_the_expert_prior_with_a_value_only_warm_start(tmp_path: 
     assert config["expert_fit"] == "value" and config["arch"]["prior"] == "expert"
     warm = load_checkpoint(out / "state.pt").training["warm_start"]
     assert warm["fit"] == "value" and warm["agreement"] >= 0.99
+
+
+def test_the_cli_warm_starts_on_a_teachers_decisions(tmp_path: Path, capsys) -> None:
+    # --teacher NAME --teacher-option KEY=VALUE: the warm start plays and fits that allocator
+    # (here Feas-Rnd, so its decisions are far from BiG-MRTA's: the agreement with the
+    # teacher's own action is reported as the exact one).
+    out = tmp_path / "taught"
+    argv = ["train", "capam", "--hidden", "16", "--heads", "2", "--tasks", "15"]
+    argv += ["--robots", "3", "--steps", "32", "--n-envs", "2", "--n-steps", "32"]
+    argv += ["--batch-size", "32", "--epochs", "1", "--init-from-expert"]
+    argv += ["--expert-episodes", "4", "--expert-epochs", "1", "--teacher", "feasrnd"]
+    argv += ["--teacher-option", "seed=4", "--threads", "1", "--out", str(out)]
+    assert main([*argv, "--no-progress"]) == 0
+    config = json.loads((out / "config.json").read_text())["config"]
+    assert config["teacher"] == "feasrnd" and config["teacher_options"] == {"seed": 4}
+    printed = capsys.readouterr()
+    assert "warm start: playing 4 Allocator('feasrnd'" in printed.out + printed.err
+    warm = load_checkpoint(out / "state.pt").training["warm_start"]
+    assert warm["heldout_states"] > 0

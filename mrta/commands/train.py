@@ -242,6 +242,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="what the warm start fits: the imitation and the value (all), or the value alone "
         "(value: for a network that starts as the expert, --arch prior=expert)",
     )
+    c.add_argument(
+        "--teacher",
+        default="bigmrta",
+        metavar="ALLOCATOR",
+        help="the allocator whose decisions the warm start fits (bigmrta; e.g. rollout: the "
+        "rollout planner, distilled); the weights and values stay BiG-MRTA's targets",
+    )
+    c.add_argument(
+        "--teacher-option",
+        type=arch_item,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an option of the teacher (repeatable), e.g. k=5",
+    )
     p.add_argument(
         "--threads", type=nonnegative_int, default=0, help="torch CPU threads (0: torch's default)"
     )
@@ -323,6 +338,8 @@ def run(args: argparse.Namespace) -> int:
             expert_episodes=args.expert_episodes,
             expert_epochs=args.expert_epochs,
             expert_fit=args.expert_fit,
+            teacher=args.teacher,
+            teacher_options=dict(args.teacher_option),
             threads=args.threads,
         )
         result = training.train(config, progress=progress)

@@ -184,11 +184,19 @@ def collect_expert_states(
     *,
     observation: str = "v0",
     mix: Any = None,
+    teacher: Allocator | None = None,
 ) -> ExpertData:
     """Play ``episodes`` BiG-MRTA episodes on generated scenarios (seeded) and record them.
 
     ``observation``: the training observation recorded (docs/env.md); ``mix``: draw the
     scenarios from this :class:`mrta.rl.mix.ScenarioMix` instead of the size and generator.
+
+    ``teacher``: play and record this allocator's decisions instead (e.g.
+    ``Allocator("rollout")``, reset at every episode with a generator seeded by the episode's
+    seed): its actions and the returns of its episodes. The weights stay BiG-MRTA's (the
+    regression target of a bigraph model) and the matching is BiG-MRTA's heaviest one in
+    which the decider takes the teacher's action (:func:`forced_matching`; BiG-MRTA's own
+    where the two agree), the target of :func:`matching_hinge`.
     """
     if episodes < 2:
         raise ValueError(f"episodes: {episodes} must be >= 2 (one is held out)")
@@ -199,22 +207,28 @@ def collect_expert_states(
     expert_matcher = expert.matcher
     if expert_matcher is None:
         raise ValueError("expert: Allocator('bigmrta') has no matcher")
+    player = expert if teacher is None else teacher
     obs_list: list[dict[str, np.ndarray]] = []
     actions, returns, episode = [], [], []
     weights: list[np.ndarray] = []
     matching: list[np.ndarray] = []
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
+        if teacher is not None:
+            teacher.reset(env.state.scenario, np.random.default_rng(seed + ep))
         rewards: list[float] = []
         terminated = env.state.robot < 0
         while not terminated:
             state = env.state
             w = expert.weights(state)
-            action = expert.decide(state, state.robot)
+            action = player.decide(state, state.robot)
             obs_list.append(_trim(obs, state.n_tasks, state.n_robots))
             actions.append(action)
             weights.append(w.astype(np.float32))
-            matching.append(np.asarray(expert_matcher.match(w), dtype=np.int64))
+            found = np.asarray(expert_matcher.match(w), dtype=np.int64)
+            if teacher is not None and found[state.robot] + 1 != action:
+                found = forced_matching(expert_matcher, w, state.robot, action)
+            matching.append(found)
             episode.append(ep)
             obs, reward, terminated, _, _ = env.step(action)
             rewards.append(reward)
@@ -227,6 +241,19 @@ def collect_expert_states(
         np.asarray(episode, np.int64),
         matching,
     )
+
+
+def forced_matching(matcher: Any, weights: np.ndarray, robot: int, action: int) -> np.ndarray:
+    """(R,) int: the heaviest matching of ``weights`` (positive edges) in which ``robot``
+    takes ``action`` (0: the depot, no task; else task ``action - 1``): the others matched
+    without that robot's row and that task's column (-1: unmatched)."""
+    rest = np.array(weights, dtype=np.float64)
+    rest[robot] = 0.0
+    if action != DEPOT:
+        rest[:, action - 1] = 0.0
+    found = np.asarray(matcher.match(rest), dtype=np.int64)
+    found[robot] = action - 1 if action != DEPOT else -1
+    return found
 
 
 def matching_hinge(

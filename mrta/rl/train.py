@@ -70,6 +70,7 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
+from mrta.allocator import Allocator
 from mrta.features import OBSERVATIONS, feature_sizes
 from mrta.files import atomic_write, read_json, write_json
 from mrta.memory import HEADROOM, available_bytes, episode_bytes
@@ -177,6 +178,8 @@ class TrainConfig:
     expert_epochs: int = 20
     expert_lr: float = 1e-3
     expert_fit: str = "all"
+    teacher: str = "bigmrta"
+    teacher_options: dict[str, Any] = field(default_factory=dict)
     threads: int = 0
     observation: str | None = None
     mix: Any = None
@@ -236,6 +239,10 @@ class TrainConfig:
             raise ValueError(f"log_prob: {self.log_prob!r} must be 'sum' or 'mean'")
         if self.expert_fit not in ("all", "value"):
             raise ValueError(f"expert_fit: {self.expert_fit!r} must be 'all' or 'value'")
+        if not isinstance(self.teacher_options, dict):
+            raise ValueError(f"teacher_options: {self.teacher_options!r} must be a dict")
+        if self.init_from_expert:
+            self.teacher_allocator()  # ValueError naming a bad teacher or option
         if self.vec not in VECS:
             raise ValueError(f"vec: {self.vec!r} must be one of {', '.join(VECS)}")
         if self.precision not in PRECISIONS:
@@ -281,6 +288,15 @@ class TrainConfig:
                 f"{have / 2**30:.1f} GiB is available: refused before starting (lower "
                 "--n-steps, --n-envs, --expert-episodes or the scenario size)"
             )
+
+    def teacher_allocator(self) -> Allocator | None:
+        """The allocator whose decisions the warm start fits (None: BiG-MRTA, the expert)."""
+        if self.teacher == "bigmrta" and not self.teacher_options:
+            return None
+        try:
+            return Allocator(self.teacher, check=False, **self.teacher_options)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"teacher: {exc}") from None
 
     def learned(self) -> LearnedModel:
         """The registered learned model of ``model`` (ValueError naming what is installed)."""
@@ -1212,7 +1228,9 @@ def _warm_start(
 
     t0 = time.perf_counter()
     what = "the mix" if config.mix is not None else f"{config.tasks} tasks / {config.robots} robots"
-    log(f"warm start: playing {config.expert_episodes} BiG-MRTA episodes of {what}")
+    teacher = config.teacher_allocator()
+    who = "BiG-MRTA" if teacher is None else repr(teacher)
+    log(f"warm start: playing {config.expert_episodes} {who} episodes of {what}")
     # Scenario seeds apart from the PPO envs' (which draw from seed + env index).
     data = collect_expert_states(
         config.tasks,
@@ -1222,6 +1240,7 @@ def _warm_start(
         generator=config.generator,
         observation=config.observation or "v1",
         mix=config.scenario_mix(),
+        teacher=teacher,
     )
     log(f"warm start: {len(data)} decision states in {time.perf_counter() - t0:.1f} s; fitting")
     report = warm_start(
