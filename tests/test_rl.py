@@ -732,3 +732,65 @@ def test_the_cli_warm_starts_on_a_teachers_decisions(tmp_path: Path, capsys) -> 
     assert "warm start: playing 4 Allocator('feasrnd'" in printed.out + printed.err
     warm = load_checkpoint(out / "state.pt").training["warm_start"]
     assert warm["heldout_states"] > 0
+
+
+def test_a_run_fine_tunes_from_a_trained_models_weights(tmp_path: Path, capsys) -> None:
+    # --init-from: PPO starts from the checkpoint's weights (with a vanishing learning rate the
+    # model ends where it started), its architecture and observation become the run's, and a
+    # run asking for another network is refused naming the hyperparameter.
+    first = training.train(tiny_config("capam", tmp_path / "a", steps=64), progress=False)
+    source = load_checkpoint(first.model_path)
+    tuned = tiny_config("capam", tmp_path / "b", steps=64, lr=1e-12, arch={})
+    tuned.init_from = str(tmp_path / "a")  # a run folder: its model.pt
+    logs: list[str] = []
+    training.train(tuned, progress=False, log=logs.append)
+    assert any("init from" in line and "64 PPO steps" in line for line in logs)
+    after = load_checkpoint(tmp_path / "b" / "model.pt")
+    assert after.arch == source.arch and after.observation == source.observation
+    for key, tensor in source.weights.items():
+        assert torch.allclose(after.weights[key], tensor, atol=1e-8), key
+    fresh = training.train(
+        tiny_config("capam", tmp_path / "c", steps=64, lr=1e-12, seed=9), progress=False
+    )
+    differs = load_checkpoint(fresh.model_path).weights
+    assert any(not torch.allclose(differs[k], source.weights[k]) for k in source.weights)
+    saved = json.loads((tmp_path / "b" / "config.json").read_text())
+    assert saved["init_from"] == {"path": str(first.model_path), "steps": 64}
+    assert saved["config"]["init_from"] == str(first.model_path)
+
+    argv = ["train", "capam", "--init-from", str(first.model_path), "--tasks", "15"]
+    argv += ["--robots", "3", "--steps", "32", "--n-envs", "2", "--n-steps", "32"]
+    argv += ["--batch-size", "32", "--epochs", "1", "--threads", "1", "--no-progress"]
+    assert main([*argv, "--hidden", "16", "--out", str(tmp_path / "d")]) == 2
+    assert "hidden = 8, the run asks for 16" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()  # refused before anything was written
+    assert main([*argv, "--hidden", "8", "--out", str(tmp_path / "e")]) == 0
+    assert load_checkpoint(tmp_path / "e" / "model.pt").arch == source.arch
+
+
+def test_fine_tuning_refuses_what_does_not_fit(tmp_path: Path) -> None:
+    first = training.train(tiny_config("capam", tmp_path / "a", steps=32), progress=False)
+    for changes, message in [
+        ({"init_from_expert": True}, "init_from: starts from a trained model"),
+        ({"init_from": ""}, "init_from: '' must be a checkpoint's path"),
+    ]:
+        config = tiny_config("capam", tmp_path / "x", **{"init_from": str(first.model_path)})
+        for key, value in changes.items():
+            setattr(config, key, value)
+        with pytest.raises(ValueError, match=message):
+            config.validate()
+    for model, changes, message in [
+        ("bigcam", {}, "holds a 'capam' model, not 'bigcam'"),
+        ("capam", {"observation": "v0"}, "reads observation 'v1', the run asks for 'v0'"),
+        ("capam", {"arch": {"prior": "expert"}}, "without 'prior'"),
+        ("capam", {"init_from": str(tmp_path / "nothing.pt")}, "neither a file nor a shipped"),
+    ]:
+        options = {"init_from": str(first.model_path), "arch": {}, **changes}
+        config = tiny_config(model, tmp_path / "y", **options)
+        with pytest.raises(ValueError, match=message):
+            training.init_checkpoint(config)
+    # A shipped model by name: its network is the run's.
+    shipped = tiny_config("bigcam", tmp_path / "z", init_from="default", arch={})
+    start = training.init_checkpoint(shipped)
+    assert shipped.arch == start.arch and shipped.arch["prior"] == "expert"
+    assert shipped.init_from.endswith("default.pt") and shipped.observation == "v1"

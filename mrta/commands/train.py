@@ -222,6 +222,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="replace OUT/state.pt at least every N minutes of training (10; 0: off)",
     )
     c.add_argument(
+        "--init-from",
+        metavar="CHECKPOINT",
+        help="start PPO from this model's weights (fine-tuning): a checkpoint file, a run "
+        "folder (its model.pt) or a shipped model's name (default); its architecture and "
+        "observation are the run's, the optimizer and step count start afresh",
+    )
+    c.add_argument(
         "--init-from-expert",
         action="store_true",
         help="before PPO, fit the network on BiG-MRTA's decisions (capam) or weights (bigcam)",
@@ -328,7 +335,10 @@ def run(args: argparse.Namespace) -> int:
             vf_coef=args.vf_coef,
             max_grad_norm=args.max_grad_norm,
             target_kl=args.target_kl,
-            arch=_arch(args, learned_model(args.model).arch),
+            # Fine-tuning takes the checkpoint's architecture: only flags given explicitly
+            # are checked against it.
+            arch=_arch(args, {} if args.init_from else learned_model(args.model).arch),
+            init_from=args.init_from,
             exploration=args.exploration,
             epsilon=args.epsilon,
             greedy=args.greedy,

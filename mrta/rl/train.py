@@ -142,7 +142,9 @@ class TrainConfig:
     ``precision``: ``"bf16"`` runs the networks' matrix products in bfloat16 (CPU autocast);
     ``compact``: the networks compute on the live nodes only. ``save_minutes``: replace
     ``state.pt`` at least this often (0: only at the milestones, ``checkpoint_every`` and the
-    end).
+    end). ``init_from``: a checkpoint whose weights PPO starts from (fine-tuning: a file, a run
+    folder's ``model.pt`` or a shipped model's name such as ``"default"``); its architecture
+    and observation become the run's (:func:`init_checkpoint`), the optimizer starts fresh.
     """
 
     model: str
@@ -173,6 +175,7 @@ class TrainConfig:
     log_prob: str = "sum"
     checkpoint_every: int = 0
     milestones: tuple[int, ...] = MILESTONES
+    init_from: str | None = None
     init_from_expert: bool = False
     expert_episodes: int = 100
     expert_epochs: int = 20
@@ -243,6 +246,14 @@ class TrainConfig:
             raise ValueError(f"teacher_options: {self.teacher_options!r} must be a dict")
         if self.init_from_expert:
             self.teacher_allocator()  # ValueError naming a bad teacher or option
+        if self.init_from is not None:
+            if not isinstance(self.init_from, str) or not self.init_from:
+                raise ValueError(f"init_from: {self.init_from!r} must be a checkpoint's path")
+            if self.init_from_expert:
+                raise ValueError(
+                    "init_from: starts from a trained model's weights; init_from_expert "
+                    "would fit them again on the expert (give one of the two)"
+                )
         if self.vec not in VECS:
             raise ValueError(f"vec: {self.vec!r} must be one of {', '.join(VECS)}")
         if self.precision not in PRECISIONS:
@@ -1025,10 +1036,51 @@ def _plan_rollout(config: TrainConfig, log: Callable[[str], None]) -> None:
     config.rollout_per_env, config.effective_batch = per_env, batch
 
 
+def init_checkpoint(config: TrainConfig) -> Checkpoint:
+    """The checkpoint of ``config.init_from``, its architecture and observation made the
+    run's: ``config.arch`` keeps only what it agrees on (ValueError naming the first key
+    that differs, or an observation asked for that the checkpoint's network does not read).
+
+    ``init_from`` is a checkpoint file, a run folder (its ``model.pt``) or the name of a model
+    shipped with the learned model's plugin (``"default"``); the file must hold
+    ``config.model``.
+    """
+    from mrta.rl.checkpoint import resolve_checkpoint
+
+    learned = config.learned()
+    package = getattr(learned.network, "__module__", "").rpartition(".")[0] or None
+    path = resolve_checkpoint(config.model, config.init_from, package)
+    checkpoint = load_checkpoint(path, config.model)
+    for key, value in config.arch.items():
+        if key in checkpoint.arch and checkpoint.arch[key] != value:
+            raise ValueError(
+                f"init_from: {path} holds a network with {key} = {checkpoint.arch[key]!r}, "
+                f"the run asks for {value!r} (leave it out to fine-tune that network)"
+            )
+        if key not in checkpoint.arch:
+            raise ValueError(
+                f"init_from: {path} holds a network without {key!r} in its architecture "
+                f"({', '.join(sorted(checkpoint.arch))}): leave {key} out to fine-tune it"
+            )
+    if config.observation is not None and config.observation != checkpoint.observation:
+        raise ValueError(
+            f"init_from: {path} reads observation {checkpoint.observation!r}, the run asks "
+            f"for {config.observation!r}"
+        )
+    check_weights_fit(
+        learned.network, checkpoint.arch, checkpoint.weights, f"init_from: {path}", config.model
+    )
+    config.init_from = str(path)
+    config.arch = dict(checkpoint.arch)
+    config.observation = checkpoint.observation
+    return checkpoint
+
+
 def train(
     config: TrainConfig, *, progress: bool = True, log: Callable[[str], None] = print
 ) -> TrainResult:
     """Train a fresh model as ``config`` says (see the module docstring for the output)."""
+    start = init_checkpoint(config) if config.init_from is not None else None
     config.resolve()
     config.validate()
     out = Path(config.out)
@@ -1044,6 +1096,12 @@ def train(
     try:
         model = build_model(config, env)
         report = None
+        source = None
+        if start is not None:
+            network_of(model).load_state_dict(start.weights)
+            source = {"path": config.init_from, "steps": (start.training or {}).get("steps")}
+            done = f" (trained {source['steps']} PPO steps)" if source["steps"] else ""
+            log(f"init from {config.init_from}{done}: PPO starts from its weights")
         if config.init_from_expert:
             report = _warm_start(config, model, log)
         out.mkdir(parents=True, exist_ok=True)
@@ -1056,6 +1114,7 @@ def train(
                 "config": config.to_dict(),
                 "versions": versions(),
                 "warm_start": report,
+                "init_from": source,
             },
             indent=2,
         )
