@@ -1070,6 +1070,8 @@ def init_checkpoint(config: TrainConfig) -> Checkpoint:
     check_weights_fit(
         learned.network, checkpoint.arch, checkpoint.weights, f"init_from: {path}", config.model
     )
+    with contextlib.suppress(ValueError):  # inside the working tree: a portable record
+        path = path.resolve().relative_to(Path.cwd().resolve())
     config.init_from = str(path)
     config.arch = dict(checkpoint.arch)
     config.observation = checkpoint.observation
