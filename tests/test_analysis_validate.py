@@ -109,6 +109,13 @@ def test_scores_are_the_allocators_own_episodes(run_folder):
     assert result.best.completion == max(c.completion for c in result.candidates)
     assert len(result.rows) == 2 * 3
     assert "| bigmrta |" in result.table()
+    diffs = result.diff_table().splitlines()
+    assert diffs[0] == "| checkpoint | steps | faults/50x6 | all |" and len(diffs) == 2 + 2
+    for c, line in zip(result.candidates, diffs[2:], strict=True):
+        g = c.groups["faults/50x6"]
+        shown = f"{g['diff']:+.2f}"
+        assert line.split(" | ")[2] == (f"**{shown}**" if g["t_pvalue"] < 0.05 else shown)
+    assert result.report().startswith(result.table()) and diffs[-1] in result.report()
 
 
 def test_cli_writes_everything_and_ships_the_best(run_folder, tmp_path, capsys):
@@ -165,3 +172,15 @@ def test_cli_refuses_test_seeds_before_playing(run_folder, tmp_path, capsys):
     assert code != 0
     assert "seed: 0 must be an integer >= 100" in capsys.readouterr().err
     assert not (tmp_path / "never").exists()
+
+
+def test_the_difference_table_marks_significant_groups():
+    groups = {
+        "paper/50x6": {"completion": 0.7, "diff": 1.234, "t_pvalue": 0.01},
+        "paper/50x12": {"completion": 0.9, "diff": -0.2, "t_pvalue": 0.4},
+    }
+    c = v.Candidate("runs/x/model.pt", 5, 0.8, 0.517, 0.04, 0.05, groups)
+    result = v.Validation("bigcam", "bigmrta", 10_000, 3, list(groups), {}, [c], [])
+    assert (
+        result.diff_table().splitlines()[-1] == "| model.pt | 5 | **+1.23** | -0.20 | **+0.52** |"
+    )

@@ -121,6 +121,33 @@ class Validation:
             lines.append(row([name, str(c.steps), *cells, *score]))
         return "\n".join(lines)
 
+    def diff_table(self, alpha: float = 0.05) -> str:
+        """A Markdown table of each candidate's paired difference to the reference per group
+        (percentage points; bold where the group's paired t-test has p < ``alpha``)."""
+
+        def cell(diff: float, p: float) -> str:
+            text = f"{diff:+.2f}"
+            return f"**{text}**" if p < alpha else text
+
+        head = ["checkpoint", "steps", *self.groups, "all"]
+        lines = [
+            "| " + " | ".join(head) + " |",
+            "|" + "---|" * 2 + "--:|" * (len(head) - 2),
+        ]
+        for c in self.candidates:
+            cells = [cell(c.groups[g]["diff"], c.groups[g]["t_pvalue"]) for g in self.groups]
+            row = [Path(c.checkpoint).name, str(c.steps), *cells, cell(c.diff, c.t_pvalue)]
+            lines.append("| " + " | ".join(row) + " |")
+        return "\n".join(lines)
+
+    def report(self) -> str:
+        """validation.md: the completion table, then the paired differences per group."""
+        return (
+            f"{self.table()}\n\nPaired difference to {self.reference} (points; bold: paired "
+            f"t-test p < 0.05; {self.count} scenarios per group, seeds {self.seed} + k):\n\n"
+            f"{self.diff_table()}"
+        )
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (without the episode rows)."""
         return {

@@ -193,7 +193,7 @@ def run_validate(args: argparse.Namespace) -> int:
 
     atomic_write(args.out / "validation.csv", write_rows)
     write_json(args.out / "validation.json", result.to_dict(), indent=1)
-    table = result.table()
+    table = result.report()
     atomic_write(args.out / "validation.md", lambda f: f.write(table + "\n"))
     validate.plot(result, args.out / "validation.png")
     print(table)
