@@ -147,3 +147,51 @@ def test_suite_boxplots_draws_one_row_per_suite_from_several_folders(tmp_path, c
         boxes.main(["faults", "--out", str(out)])
     with pytest.raises(ValueError, match=r"holds no results\.csv"):
         boxes.suite_rows([tmp_path])
+
+
+def _validation_csv(path: Path, episodes: list[tuple[str, str, str, str, float]]) -> Path:
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(
+            ["allocator", "checkpoint", "steps", "group", "scenario", "completion_rate"]
+        )
+        for allocator, checkpoint, steps, group, rate in episodes:
+            for k, scenario in enumerate(("s0", "s1", "s2")):
+                writer.writerow([allocator, checkpoint, steps, group, scenario, rate + 0.01 * k])
+    return path
+
+
+def test_validation_trend_pairs_each_file_with_its_own_reference(tmp_path, capsys):
+    bench = load("validation_trend")
+    early = _validation_csv(
+        tmp_path / "a.csv",
+        [
+            ("bigmrta", "", "", "paper/50x6", 0.70),
+            ("bigmrta", "", "", "paper/50x12", 0.90),
+            ("bigcam", "run/step-100.pt", "100", "paper/50x6", 0.69),
+            ("bigcam", "run/step-100.pt", "100", "paper/50x12", 0.90),
+            ("bigcam", "old/shipped.pt", "7", "paper/50x6", 0.10),
+        ],
+    )
+    late = _validation_csv(
+        tmp_path / "b.csv",
+        [
+            ("bigmrta", "", "", "paper/50x6", 0.60),  # another reference: paired in-file
+            ("bigcam", "run/step-200.pt", "200", "paper/50x6", 0.63),
+            ("bigcam", "copy/step-100.pt", "100", "paper/50x6", 0.0),  # later file: ignored
+        ],
+    )
+    runs = bench.read_runs([early, late], "bigmrta", exclude=["shipped"])
+    assert sorted(runs) == [100, 200] and runs[100][0] == "run/step-100.pt"
+    groups, points = bench.trend(runs)
+    assert groups == ["paper/50x6"]  # the group both checkpoints were played on
+    assert [p.steps for p in points] == [100, 200] and [p.n for p in points] == [3, 3]
+    assert points[0].diff == pytest.approx(-1.0) and points[1].diff == pytest.approx(3.0)
+    assert points[1].half_width == pytest.approx(0.0, abs=1e-9)  # equal differences
+    with pytest.raises(ValueError, match=r"step-200.pt \(200 steps\) was not played on"):
+        bench.trend(runs, ["paper/50x12"])
+    assert bench.main([str(early), str(late), "--out", str(tmp_path / "t.png")]) == 0
+    printed = capsys.readouterr().out
+    assert "| 7 | shipped.pt | 3 | -60.00 |" in printed and (tmp_path / "t.png").stat().st_size
+    assert bench.main([str(early), "--reference", "capam"]) == 2
+    assert "holds no episodes of the reference 'capam'" in capsys.readouterr().err
