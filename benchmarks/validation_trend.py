@@ -28,6 +28,8 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from mrta.bench.stats import paired_tests
+
 
 @dataclass
 class Point:
@@ -101,8 +103,10 @@ def trend(
         half = float(stats.t.ppf(0.975, n - 1) * sem) if n > 1 else float("nan")
         if n > 1 and np.ptp(d) < 1e-9:  # every difference the same: no spread to test
             half, p = 0.0, (0.0 if abs(d[0]) > 1e-9 else 1.0)
-        else:
-            p = float(stats.ttest_1samp(d, 0.0).pvalue) if n > 1 and np.any(d) else 1.0
+        elif n < 2:
+            p = 1.0
+        else:  # the differences against zero: the benchmark's paired t-test
+            p = paired_tests(d, np.zeros(n))["t_pvalue"]
         points.append(Point(steps, name, n, float(d.mean()), half, p))
     return common, points
 

@@ -94,15 +94,11 @@ class Validation:
 
     def table(self) -> str:
         """A Markdown table: one row per candidate, one column per group, + the overall."""
-
-        def row(cells: Sequence[str]) -> str:
-            return "| " + " | ".join(cells) + " |"
-
+        row = _markdown_row
         head = ["checkpoint", "steps", *self.groups, "all", "vs " + self.reference, "p (t)"]
         ref = self.reference_completion
         lines = [
-            row(head),
-            "|" + "---|" * 2 + "--:|" * (len(head) - 2),
+            *_markdown_head(head),
             row(
                 [
                     self.reference,
@@ -129,15 +125,11 @@ class Validation:
             text = f"{diff:+.2f}"
             return f"**{text}**" if p < alpha else text
 
-        head = ["checkpoint", "steps", *self.groups, "all"]
-        lines = [
-            "| " + " | ".join(head) + " |",
-            "|" + "---|" * 2 + "--:|" * (len(head) - 2),
-        ]
+        lines = _markdown_head(["checkpoint", "steps", *self.groups, "all"])
         for c in self.candidates:
             cells = [cell(c.groups[g]["diff"], c.groups[g]["t_pvalue"]) for g in self.groups]
             row = [Path(c.checkpoint).name, str(c.steps), *cells, cell(c.diff, c.t_pvalue)]
-            lines.append("| " + " | ".join(row) + " |")
+            lines.append(_markdown_row(row))
         return "\n".join(lines)
 
     def report(self) -> str:
@@ -160,6 +152,15 @@ class Validation:
             "candidates": [c.__dict__ for c in self.candidates],
             "best": self.best.checkpoint,
         }
+
+
+def _markdown_row(cells: Sequence[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def _markdown_head(head: Sequence[str]) -> list[str]:
+    """A table's header and rule: the first two columns left-aligned, the rest right."""
+    return [_markdown_row(head), "|" + "---|" * 2 + "--:|" * (len(head) - 2)]
 
 
 def groups_of(suites: Sequence[str], sizes: Sequence[Size] | None = None) -> list[Group]:
