@@ -108,6 +108,40 @@ def fleet_scales(scenario: Any) -> tuple[float, float]:
     return float(speed.sum()) / speed.size, float(capacity.sum()) / capacity.size
 
 
+#: How a v0 network reads a scenario's numbers (``units`` of the learned plugins, docs/env.md):
+#: ``"paper"`` as km, s and demand units (as trained), ``"scenario"`` mapped into the paper's
+#: scales by :func:`units_v0` first.
+UNITS = ("paper", "scenario")
+#: The paper's mean depot-task distance, km: the mean distance of two uniform points of the
+#: unit square, (2 + sqrt 2 + 5 ln(1 + sqrt 2)) / 15.
+PAPER_DISTANCE = (2.0 + np.sqrt(2.0) + 5.0 * np.log(1.0 + np.sqrt(2.0))) / 15.0
+#: The paper's robot capacity, units.
+PAPER_CAPACITY = 6.0
+
+
+def units_v0(state: Any) -> tuple[float, float, float]:
+    """(length, time, demand) factors that put a state's scenario in the paper's scales, for a
+    v0 network trained there (``units="scenario"``): lengths x ``PAPER_DISTANCE / d`` with d
+    the mean distance of the released tasks to the depot, times x ``TIME_SCALE / H``
+    (:func:`horizon`), demand x ``PAPER_CAPACITY / C`` (:func:`fleet_scales`). Known
+    information only; constant for a scenario without releases. A length of 1.0 when no task
+    is released yet or all lie at the depot.
+
+    The length and the time are scaled apart: the paper's area (1 km) and horizon (550 s) are
+    what the network knows; an instance's travel times relative to its horizon are not the
+    paper's either way (the VRPLIB instances' clients are ~1-5 % of the horizon from the
+    depot, the paper's ~10 %), and mapping the spatial extent measured better (docs/env.md).
+    """
+    released = getattr(state, "task_released", None)
+    xy = state.task_xy - state.depot
+    if released is not None and not released.all():
+        xy = xy[released]
+    mean = float(np.hypot(xy[:, 0], xy[:, 1]).mean()) if len(xy) else 0.0
+    length = PAPER_DISTANCE / mean if mean > 0 else 1.0
+    _, capacity = fleet_scales(state.scenario)
+    return length, TIME_SCALE / horizon(state), PAPER_CAPACITY / capacity
+
+
 def scales_v1(state: Any) -> tuple[float, float, float]:
     """(H s, v km/s, C units): :func:`horizon` and :func:`fleet_scales` of a state."""
     return (horizon(state), *fleet_scales(state.scenario))

@@ -41,3 +41,20 @@ def random_states(
                 yield state, robot
             action = int(rng.choice(feasible)) + 1 if feasible.size else 0
             problem.step(state, robot, action)
+
+
+def in_other_units(s: Scenario, length: float, time: float, demand: int = 1) -> Scenario:
+    """The same scenario in other units: km x length, s x time, units of demand x demand."""
+    per_robot = lambda v: v if not isinstance(v, np.ndarray) else v.copy()  # noqa: E731
+    return Scenario(
+        depot=s.depot * length,
+        task_xy=s.task_xy * length,
+        demand=s.demand * demand,
+        deadline=s.deadline * time,
+        n_robots=s.n_robots,
+        capacity=per_robot(s.capacity) * demand,
+        range=per_robot(s.range) * length,
+        speed=per_robot(s.speed) * (length / time),
+        release=None if s.release is None else s.release * time,
+        failure=None if s.failure is None else s.failure * time,
+    )

@@ -10,10 +10,11 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from decision_states import random_states
+from decision_states import in_other_units, random_states
 
 from mrta import (
     Allocator,
+    CollectiveTransport,
     generate_scenario,
     plugins,
 )
@@ -338,6 +339,29 @@ def test_options_are_checked(net: BiGCAMNet) -> None:
     episode = sampled.run(generate_scenario(20, 3, seed=1), seed=3)
     again = sampled.run(generate_scenario(20, 3, seed=1), seed=3)
     assert episode.decisions == again.decisions  # sampled with the episode's generator
+    with pytest.raises(ValueError, match="units: 'km' must be one of paper, scenario"):
+        BiGCAMIncentive(network=net, units="km")
+    with pytest.raises(ValueError, match="scale-free already"):  # the shipped model reads v1
+        Allocator("bigcam", units="scenario")
+
+
+def test_units_scenario_weights_a_scenario_in_any_units_alike(net: BiGCAMNet) -> None:
+    # The same weights decision after decision (robots side by side at the depot tie, so the
+    # matching of float-close weights may break ties apart: the weights are what is compared).
+    base = generate_scenario(30, 4, seed=6)
+    other = in_other_units(base, 40.0, 3.0, 5)
+    scaled, plain = BiGCAMIncentive(network=net, units="scenario"), BiGCAMIncentive(network=net)
+    problem, expert = CollectiveTransport(), Allocator("bigmrta")
+    a, b = problem.reset(base), problem.reset(other)
+    assert not np.allclose(plain.weights(a), plain.weights(b), rtol=1e-3)
+    steps = 0
+    for (robot, _), _ in zip(problem.decisions(a), problem.decisions(b), strict=True):
+        np.testing.assert_allclose(scaled.weights(a), scaled.weights(b), rtol=1e-5, atol=1e-6)
+        action = expert.decide(a, robot)
+        problem.step(a, robot, action)
+        problem.step(b, robot, action)
+        steps += 1
+    assert steps > 20
 
 
 def test_a_v1_plugin_weights_equal_the_sb3_policys_on_variants() -> None:

@@ -9,7 +9,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from decision_states import random_states
+from decision_states import in_other_units, random_states
 
 from mrta import Allocator, generate_scenario
 from mrta.nn.inputs import ModelInputs, from_observation, from_state
@@ -153,6 +153,26 @@ def test_bad_options_are_value_errors(net: CapAMNet) -> None:
         Allocator("capam", colour="red")
     with pytest.raises(ValueError, match="sample"):  # typed by the factory's signature
         Allocator("capam", network=net, sample="False")
+
+
+def test_units_scenario_plays_a_scenario_in_any_units_alike(net: CapAMNet) -> None:
+    # A v0 network reads km, s and demand units as the paper's: in other units its decisions
+    # change, unless it maps the scenario into the paper's scales first (units="scenario").
+    base = generate_scenario(40, 5, seed=2)
+    other = in_other_units(base, 60.0, 5.0, 20)
+
+    def actions(policy: CapAMPolicy, scenario) -> list[int]:
+        return [d["action"] for d in Allocator(policy=policy).run(scenario).decisions]
+
+    scaled = CapAMPolicy(network=net, units="scenario")
+    assert actions(scaled, base) == actions(scaled, other)
+    assert actions(CapAMPolicy(network=net), base) != actions(CapAMPolicy(network=net), other)
+    assert "units='scenario'" in repr(scaled)
+    with pytest.raises(ValueError, match="units"):  # typed by the factory's signature
+        Allocator("capam", network=net, units="km")
+    v1 = CapAMNet(hidden=16, heads=4, task_features=5, robot_features=8)
+    with pytest.raises(ValueError, match="scale-free already"):
+        CapAMPolicy(network=v1, units="scenario")
 
 
 def test_a_v1_plugin_decides_as_the_trained_sb3_policy_on_variants() -> None:

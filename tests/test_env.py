@@ -93,26 +93,11 @@ def test_a_non_integer_action_is_refused_not_rounded():
 
 
 # ---- observation v1: scale-free, variant-aware ----------------------------------------------
+from decision_states import in_other_units
+
 from mrta import Scenario
 from mrta.env import observation_v1
 from mrta.features import ROBOT_FEATURES_V1, TASK_FEATURES_V1
-
-
-def _scaled(s: Scenario, length: float, time: float, demand: int = 1) -> Scenario:
-    """The same scenario in other units: km x length, s x time, units of demand x demand."""
-    per_robot = lambda v: v if not isinstance(v, np.ndarray) else v.copy()  # noqa: E731
-    return Scenario(
-        depot=s.depot * length,
-        task_xy=s.task_xy * length,
-        demand=s.demand * demand,
-        deadline=s.deadline * time,
-        n_robots=s.n_robots,
-        capacity=per_robot(s.capacity) * demand,
-        range=per_robot(s.range) * length,
-        speed=per_robot(s.speed) * (length / time),
-        release=None if s.release is None else s.release * time,
-        failure=None if s.failure is None else s.failure * time,
-    )
 
 
 def test_v1_is_registered_and_passes_check_env():
@@ -145,7 +130,7 @@ def test_v1_is_the_same_in_any_units():
     base = generate_scenario(
         25, 4, seed=3, capacity=(3, 9), speed=(0.005, 0.015), release_fraction=0.4
     )
-    other = _scaled(base, 100.0, 100.0, 3)
+    other = in_other_units(base, 100.0, 100.0, 3)
     expert = Allocator("bigmrta")
     a = CollectiveTransportEnv(scenarios=[base], observation="v1")
     b = CollectiveTransportEnv(scenarios=[other], observation="v1")

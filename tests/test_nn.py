@@ -7,12 +7,12 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from decision_states import decision_state
+from decision_states import decision_state, in_other_units
 
-from mrta import generate_scenario
+from mrta import Allocator, CollectiveTransport, generate_scenario
 from mrta.env import observation
+from mrta.features import PAPER_DISTANCE, task_features, units_v0
 from mrta.features import similarity_adjacency as numpy_adjacency
-from mrta.features import task_features
 from mrta.nn.attention import AttentionDecoder, MultiHeadAttention
 from mrta.nn.gcaps import (
     GCAPSEncoder,
@@ -149,6 +149,57 @@ def test_inputs_from_state_equal_inputs_from_the_padded_observation() -> None:
     assert torch.equal(x_obs.action_mask[:, : n_t + 1], x.action_mask)
     assert torch.equal(x_obs.time, x.time) and torch.equal(x_obs.depot, x.depot)
     assert int(x_obs.robot) == int(x.robot) == state.robot
+
+
+def test_paper_distance_is_the_mean_distance_in_the_unit_square() -> None:
+    rng = np.random.default_rng(0)
+    a, b = rng.random((2, 200_000, 2))
+    assert abs(np.hypot(*(a - b).T).mean() - PAPER_DISTANCE) < 2e-3
+
+
+def test_v0_inputs_in_scenario_units_are_the_same_in_any_units() -> None:
+    # km x 100, s x 7 (so speed x 100/7), demand and capacity x 3, with releases: every
+    # decision of the episode reads the same v0 inputs once mapped into the paper's scales.
+    base = generate_scenario(25, 4, seed=3, capacity=(3, 9), release_fraction=0.4)
+    other = in_other_units(base, 100.0, 7.0, 3)
+    problem, expert = CollectiveTransport(), Allocator("bigmrta")
+    a, b = problem.reset(base), problem.reset(other)
+    steps = 0
+    for (robot, _), (robot_b, _) in zip(problem.decisions(a), problem.decisions(b), strict=True):
+        assert robot == robot_b
+        xa = from_state(a, robot, units="scenario")
+        xb = from_state(b, robot, units="scenario")
+        for field, ta, tb in zip(xa._fields, xa, xb, strict=True):
+            if ta.dtype.is_floating_point:
+                torch.testing.assert_close(ta, tb, rtol=1e-5, atol=1e-5, msg=field)
+            else:
+                assert torch.equal(ta, tb), field
+        action = expert.decide(a, robot)
+        problem.step(a, robot, action)
+        problem.step(b, robot, action)
+        steps += 1
+    assert steps > 20
+    # Read as the paper's units, the two differ; that reading is the default, unchanged.
+    sa, sb = problem.reset(base), problem.reset(other)
+    assert not torch.allclose(from_state(sa).task_features, from_state(sb).task_features)
+    for got, want in zip(from_state(sa, units="paper"), from_state(sa), strict=True):
+        assert torch.equal(got, want)
+
+
+def test_v0_scales_map_the_scenario_onto_the_papers() -> None:
+    scenario = generate_scenario(30, 3, seed=1, capacity=(3, 9), area=50.0)
+    state = CollectiveTransport().reset(scenario)
+    length, time, demand = units_v0(state)
+    distance = np.hypot(*(scenario.task_xy - scenario.depot).T).mean()
+    assert length * distance == pytest.approx(PAPER_DISTANCE)
+    assert time * scenario.deadline.max() == pytest.approx(550.0)
+    assert demand * scenario.robot_capacity.mean() == pytest.approx(6.0)
+    x = from_state(state, units="scenario")
+    assert float(x.task_features[0, :, 2].max()) == pytest.approx(1.0)  # deadline / H
+    with pytest.raises(ValueError, match="units: 'km' must be one of paper, scenario"):
+        from_state(state, units="km")
+    with pytest.raises(ValueError, match="observation v1, which is scale-free already"):
+        from_state(state, observation="v1", units="scenario")
 
 
 def test_live_task_mask_drops_only_dead_tasks() -> None:

@@ -33,6 +33,7 @@ import torch
 from mrta.features import (
     OBSERVATIONS,
     TIME_SCALE,
+    UNITS,
     observation_of,
     robot_features,
     robot_features_v1,
@@ -41,6 +42,7 @@ from mrta.features import (
     task_features_v1,
     task_mask_v1,
     time_v1,
+    units_v0,
 )
 from mrta.interfaces import TransportState
 
@@ -114,20 +116,54 @@ def from_observation(obs: dict[str, torch.Tensor]) -> ModelInputs:
     )
 
 
+def check_units(units: str, observation: str) -> str:
+    """``units`` of a learned plugin, checked: one of :data:`mrta.features.UNITS`, and
+    ``"scenario"`` only for a v0 network (v1 is scale-free already)."""
+    if units not in UNITS:
+        raise ValueError(f"units: {units!r} must be one of {', '.join(UNITS)}")
+    if units == "scenario" and observation != "v0":
+        raise ValueError(
+            f"units: 'scenario' maps a scenario into the paper's scales for a v0 network; this "
+            f"model reads observation {observation}, which is scale-free already (docs/env.md)"
+        )
+    return units
+
+
 def from_state(
-    state: TransportState, robot: int | None = None, observation: str = "v0"
+    state: TransportState,
+    robot: int | None = None,
+    observation: str = "v0",
+    units: str = "paper",
 ) -> ModelInputs:
     """Model inputs (B = 1, no padding) for the decision of ``robot`` (default
-    ``state.robot``) in an MRTA Collective Transport state, in the ``observation`` version."""
+    ``state.robot``) in an MRTA Collective Transport state, in the ``observation`` version.
+
+    ``units="scenario"`` (v0 only): positions, times and demand first scaled by
+    :func:`mrta.features.units_v0`, so that a v0 network trained in the paper's units reads a
+    scenario in any units (docs/env.md)."""
     if observation == "v1":
+        check_units(units, observation)
         return _from_state_v1(state, robot)
     if observation != "v0":
         raise ValueError(f"observation: {observation!r} must be one of {', '.join(OBSERVATIONS)}")
+    check_units(units, observation)
     robot = state.robot if robot is None else robot
-    tf = torch.from_numpy(task_features(state)).unsqueeze(0)
-    rf = torch.from_numpy(robot_features(state)).unsqueeze(0)
+    task_np, robot_np = task_features(state), robot_features(state)
+    depot = np.asarray(state.depot, dtype=np.float32)
+    now = state.time / TIME_SCALE
+    if units == "scenario":
+        length, scale, demand = units_v0(state)
+        task_np[:, 0:2] *= length
+        task_np[:, 2] *= scale
+        task_np[:, 3] *= demand
+        robot_np[:, 0:2] *= length
+        robot_np[:, 4] *= scale
+        depot = depot * np.float32(length)
+        now *= scale
+    tf = torch.from_numpy(task_np).unsqueeze(0)
+    rf = torch.from_numpy(robot_np).unsqueeze(0)
     feasible = torch.from_numpy(np.array(state.feasible, dtype=bool)).unsqueeze(0)
-    time = torch.tensor([[state.time / TIME_SCALE]], dtype=torch.float32)
+    time = torch.tensor([[now]], dtype=torch.float32)
     n_t, n_r = state.n_tasks, state.n_robots
     action_mask = torch.ones(1, 1 + n_t, dtype=torch.bool)
     action_mask[0, 1:] = feasible[0, max(robot, 0)] if robot >= 0 else False
@@ -141,7 +177,7 @@ def from_state(
         bigraph_mask=feasible,
         action_mask=action_mask,
         time=time,
-        depot=torch.from_numpy(np.asarray(state.depot, dtype=np.float32)).reshape(1, 2),
+        depot=torch.from_numpy(depot).reshape(1, 2),
     )
 
 
@@ -207,10 +243,10 @@ def robot_node_features(x: ModelInputs) -> torch.Tensor:
 
 
 def live_inputs(
-    state: TransportState, robot: int | None = None, observation: str = "v0"
+    state: TransportState, robot: int | None = None, observation: str = "v0", units: str = "paper"
 ) -> tuple[ModelInputs, torch.Tensor]:
     """The inputs of ``state`` (B = 1) restricted to its live tasks, and their indices."""
-    x = from_state(state, robot, observation)
+    x = from_state(state, robot, observation, units)
     live = torch.nonzero(x.task_mask[0]).flatten()
     if live.numel() < state.n_tasks:
         x = select(x, tasks=live)

@@ -34,6 +34,7 @@ def create(
     greedy: Literal["mean", "median"] | None = None,
     sample: bool = False,
     threads: int | None = 1,
+    units: Literal["paper", "scenario"] = "paper",
 ) -> IncentiveModel:
     """Build the BiG-CAM incentive (see :class:`mrta_plugins.bigcam.incentive.BiGCAMIncentive`).
 
@@ -53,6 +54,7 @@ def create(
         greedy=greedy,
         sample=sample,
         threads=threads,
+        units=units,
     )
 
 
@@ -66,6 +68,7 @@ def create_nearest(
     greedy: Literal["mean", "median"] | None = None,
     sample: bool = False,
     threads: int | None = 1,
+    units: Literal["paper", "scenario"] = "paper",
 ) -> IncentiveModel:
     """BiG-CAM on the paper's reduced bigraph (the decider, 5 nearest robots, 50 nearest
     tasks): ``bigcam`` with ``bigraph="nearest"``, registered under its own name so that a
@@ -79,6 +82,7 @@ def create_nearest(
         greedy=greedy,
         sample=sample,
         threads=threads,
+        units=units,
     )
 
 

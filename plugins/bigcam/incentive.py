@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from mrta.interfaces import IncentiveModel, TransportState
-from mrta.nn.inputs import TaskCache, from_state, select
+from mrta.nn.inputs import TaskCache, check_units, from_state, select
 from mrta.rl.checkpoint import load_network, resolve_checkpoint
 from mrta_plugins.bigcam import network as bigcam_net
 from mrta_plugins.bigcam.network import BiGCAMNet
@@ -40,6 +40,9 @@ class BiGCAMIncentive(IncentiveModel[TransportState]):
         greedy: ``"mean"`` or ``"median"`` deterministic weights (default: the model's own).
         sample: draw the weights from the LogNormal (episode generator) instead.
         threads: torch CPU threads (None: leave torch's setting).
+        units: ``"paper"`` (the scenario's numbers read as the paper's units) or
+            ``"scenario"`` (a v0 network only: its scales mapped into the paper's first,
+            :func:`mrta.features.units_v0`).
     """
 
     name = "bigcam"
@@ -56,6 +59,7 @@ class BiGCAMIncentive(IncentiveModel[TransportState]):
         greedy: str | None = None,
         sample: bool = False,
         threads: int | None = None,
+        units: str = "paper",
     ) -> None:
         trained_greedy = "mean"
         if network is None:
@@ -86,6 +90,7 @@ class BiGCAMIncentive(IncentiveModel[TransportState]):
         self.net = network.eval()
         #: The observation version the network reads (its feature widths; docs/env.md).
         self.observation: str = network.observation
+        self.units = check_units(units, self.observation)
         self.bigraph, self.peers, self.n_tasks = bigraph, peers, tasks
         self.label = "BiG-CAM (nearest)" if bigraph == "nearest" else type(self).label
         self.sample = bool(sample)
@@ -130,7 +135,7 @@ class BiGCAMIncentive(IncentiveModel[TransportState]):
         edges = np.zeros((n_r, n_t), dtype=bool)
         if tasks.size == 0:
             return mu, sigma, edges
-        x = from_state(state, observation=self.observation)
+        x = from_state(state, observation=self.observation, units=self.units)
         full = self.bigraph == "full"
         if not full:
             x = select(x, tasks=torch.from_numpy(tasks), robots=torch.from_numpy(robots))

@@ -16,7 +16,7 @@ installing mrta without ``[rl]`` leaves every other plugin usable.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from mrta.hookspecs import Register, hookimpl
 from mrta.interfaces import Policy
@@ -29,6 +29,7 @@ def create(
     network: Any = None,
     sample: bool = False,
     threads: int | None = 1,
+    units: Literal["paper", "scenario"] = "paper",
 ) -> Policy:
     """Build the CapAM policy (see :class:`mrta_plugins.capam.policy.CapAMPolicy`; one torch
     thread unless asked, as bigcam)."""
@@ -36,7 +37,7 @@ def create(
         from mrta_plugins.capam.policy import CapAMPolicy
     except ImportError as exc:
         raise ValueError(f"capam needs torch (pip install 'mrta[rl]'): {exc}") from None
-    return CapAMPolicy(checkpoint, network=network, sample=sample, threads=threads)
+    return CapAMPolicy(checkpoint, network=network, sample=sample, threads=threads, units=units)
 
 
 def create_learned() -> LearnedModel:

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from mrta.interfaces import DEPOT, Policy, TransportState
-from mrta.nn.inputs import TaskCache, live_inputs
+from mrta.nn.inputs import TaskCache, check_units, live_inputs
 from mrta.rl.checkpoint import load_network, resolve_checkpoint
 from mrta_plugins.capam.network import CapAMNet, CapAMTasks
 
@@ -28,6 +28,9 @@ class CapAMPolicy(Policy[TransportState]):
         sample: sample the action from the policy (with the episode's generator) instead of
             taking the most probable one.
         threads: torch CPU threads (None: leave torch's setting).
+        units: ``"paper"``: the scenario's numbers are read as the paper's km, s and demand
+            units; ``"scenario"`` (a v0 network only): its own scales are mapped into the
+            paper's first (:func:`mrta.features.units_v0`), for instances in other units.
     """
 
     name = "capam"
@@ -40,6 +43,7 @@ class CapAMPolicy(Policy[TransportState]):
         network: CapAMNet | None = None,
         sample: bool = False,
         threads: int | None = None,
+        units: str = "paper",
     ) -> None:
         if network is None:
             path = resolve_checkpoint("capam", checkpoint, PACKAGE)
@@ -54,12 +58,14 @@ class CapAMPolicy(Policy[TransportState]):
         self.net = network.eval()
         #: The observation version the network reads (its feature widths; docs/env.md).
         self.observation: str = network.observation
+        self.units = check_units(units, self.observation)
         self.sample = bool(sample)
         self.rng = np.random.default_rng(0)
         self._tasks = TaskCache()
 
     def __repr__(self) -> str:
-        return f"CapAMPolicy(hidden={self.net.arch['hidden']}, sample={self.sample})"
+        units = f", units={self.units!r}" if self.units != "paper" else ""
+        return f"CapAMPolicy(hidden={self.net.arch['hidden']}, sample={self.sample}{units})"
 
     def reset(self, scenario: Any, rng: np.random.Generator) -> None:
         self.rng = rng
@@ -67,7 +73,7 @@ class CapAMPolicy(Policy[TransportState]):
 
     def log_probs(self, state: TransportState, robot: int) -> np.ndarray:
         """(1 + N_T,) log-probabilities of ``robot``'s actions (-inf where infeasible)."""
-        x, live = live_inputs(state, robot, self.observation)
+        x, live = live_inputs(state, robot, self.observation, self.units)
         with torch.inference_mode():
             tasks: CapAMTasks = self._tasks.get(x, live, self.net.encode_tasks)
             logp, _ = self.net.forward_encoded(x, tasks)
