@@ -409,6 +409,31 @@ def test_sizes_read_from_config_json_are_bounded_before_allocating(tmp_path: Pat
     assert 0 < need < more  # the expert's states count too
 
 
+def test_resume_takes_another_precision(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # A run started in bfloat16 on a machine with bfloat16 units continues in float32 on one
+    # without; the run warns where bf16 would be emulated.
+    monkeypatch.setattr(training, "bf16_units", lambda: False)
+    logs: list[str] = []
+    config = tiny_config("capam", tmp_path / "run", steps=128, precision="bf16")
+    training.train(config, progress=False, log=logs.append)
+    assert any("warning: precision bf16" in line and "--precision fp32" in line for line in logs)
+    logs.clear()
+    done = training.resume(
+        tmp_path / "run", steps=256, precision="fp32", progress=False, log=logs.append
+    )
+    assert done.steps == 256 and not done.interrupted
+    assert "precision: bf16 until now, fp32 from here on" in logs
+    assert not any("warning" in line for line in logs)
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert saved["config"]["precision"] == "fp32"
+    assert [r["timesteps"] for r in training.read_curve(tmp_path / "run" / "curve.csv")] == [
+        128,
+        256,
+    ]
+    with pytest.raises(ValueError, match="precision: 'fp16' must be one of"):
+        training.resume(tmp_path / "run", steps=384, precision="fp16", progress=False)
+
+
 def test_resume_falls_back_to_a_legacy_checkpoint_and_checks_config_json(
     tmp_path: Path,
 ) -> None:

@@ -126,9 +126,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g.add_argument(
         "--precision",
         choices=PRECISIONS,
-        default="fp32",
+        default=None,
         help="bf16: the networks' matrix products in bfloat16 (CPU autocast; fast on CPUs "
-        "with AMX or AVX-512 BF16); fp32 (default)",
+        "with AMX or AVX-512 BF16, emulated and slow elsewhere); fp32 (default); with "
+        "--resume: the run's from here on",
     )
     g.add_argument(
         "--no-compact",
@@ -301,7 +302,11 @@ def run(args: argparse.Namespace) -> int:
     progress = not args.no_progress
     if args.resume is not None:
         result = training.resume(
-            args.resume, steps=args.steps, threads=args.threads or None, progress=progress
+            args.resume,
+            steps=args.steps,
+            threads=args.threads or None,
+            precision=args.precision,
+            progress=progress,
         )
     else:
         if args.model is None:
@@ -312,7 +317,7 @@ def run(args: argparse.Namespace) -> int:
             mix=_mix(args.mix),
             curriculum_steps=args.curriculum_steps,
             observation=args.observation,
-            precision=args.precision,
+            precision=args.precision or "fp32",
             compact=not args.no_compact,
             save_minutes=args.save_minutes,
             out=str(args.out or Path("runs") / args.model),

@@ -1131,10 +1131,16 @@ def resume(
     *,
     steps: int | None = None,
     threads: int | None = None,
+    precision: str | None = None,
     progress: bool = True,
     log: Callable[[str], None] = print,
 ) -> TrainResult:
-    """Continue the run in ``out`` from its latest checkpoint (to ``steps`` in all)."""
+    """Continue the run in ``out`` from its latest checkpoint (to ``steps`` in all).
+
+    ``threads`` and ``precision`` replace the run's for the rest of it (a machine of another
+    kind: bfloat16 is fast only with bfloat16 units). The weights, optimizer and envs go on
+    exactly; with another precision the later updates' rounding differs from an
+    uninterrupted run's, and ``config.json`` records the new one."""
     out = Path(out)
     saved = read_json(out / "config.json") if (out / "config.json").is_file() else None
     if not isinstance(saved, dict) or saved.get("format") != "mrta-train/1":
@@ -1144,6 +1150,9 @@ def resume(
         config.steps = steps
     if threads is not None:
         config.threads = threads
+    if precision is not None and precision != config.precision:
+        log(f"precision: {config.precision} until now, {precision} from here on")
+        config.precision = precision
     config.validate()
     path, checkpoint = usable_checkpoint(out, config.model, log)
     state = _check_resume_state(checkpoint, path)
@@ -1231,6 +1240,12 @@ def _stoppable() -> Iterator[None]:
             signal.signal(s, handler)
 
 
+def bf16_units() -> bool:
+    """Whether this CPU has bfloat16 units (AVX-512 BF16 or AMX) that make ``bf16`` fast."""
+    check = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
+    return bool(check()) if check is not None else True
+
+
 def _learn(
     model: MicroBatchPPO,
     monitor: TrainingMonitor,
@@ -1241,6 +1256,11 @@ def _learn(
     log: Callable[[str], None],
 ) -> TrainResult:
     out = Path(config.out)
+    if config.precision == "bf16" and not bf16_units():
+        log(
+            "warning: precision bf16 on a CPU without bfloat16 units (AVX-512 BF16, AMX): "
+            "emulated, several times slower than fp32; resume with --precision fp32"
+        )
     try:
         with _stoppable():
             model.learn(
