@@ -1,4 +1,4 @@
-"""benchmarks/decision_time.py and suite_boxplots.py: run on tiny inputs and write their files."""
+"""The scripts of benchmarks/: each run on tiny inputs, writing its files."""
 
 from __future__ import annotations
 
@@ -195,3 +195,53 @@ def test_validation_trend_pairs_each_file_with_its_own_reference(tmp_path, capsy
     assert "| 7 | shipped.pt | 3 | -60.00 |" in printed and (tmp_path / "t.png").stat().st_size
     assert bench.main([str(early), "--reference", "capam"]) == 2
     assert "holds no episodes of the reference 'capam'" in capsys.readouterr().err
+
+
+def test_trip_stats_counts_trips_returns_and_waits_from_a_trace():
+    bench = load("trip_stats")
+    trace = [
+        {"time": 0.0, "robot": 0, "action": 3, "delivered": 2, "arrival": 10.0},
+        {"time": 0.0, "robot": 1, "action": 0, "delivered": 0, "arrival": 0.0},  # a wait
+        {"time": 10.0, "robot": 0, "action": 5, "delivered": 4, "arrival": 40.0},
+        {"time": 40.0, "robot": 0, "action": 0, "delivered": 0, "arrival": 60.0},  # a return
+        {"time": 60.0, "robot": 0, "action": 0, "delivered": 0, "arrival": 60.0},  # a wait
+    ]
+    assert bench.trip_stats(trace) == {
+        "task_trips": 2.0,
+        "task_leg_s": 20.0,
+        "delivered_per_trip": 3.0,
+        "returns": 1.0,
+        "waits": 2.0,
+    }
+    assert bench.trip_stats([])["task_leg_s"] == 0.0
+
+
+def test_trip_stats_plays_each_allocator_on_the_same_scenarios(tmp_path, capsys):
+    bench = load("trip_stats")
+    out = tmp_path / "trips.csv"
+    argv = ["--sizes", "20x3", "--count", "2", "--allocators", "bigmrta", "feasrnd"]
+    assert bench.main([*argv, "--no-progress", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    with open(out, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["allocator"], r["seed"]) for r in rows] == [
+        ("bigmrta", "10000"),
+        ("feasrnd", "10000"),
+        ("bigmrta", "10001"),
+        ("feasrnd", "10001"),
+    ]
+    from mrta import Allocator, generate_scenario
+
+    episode = Allocator("bigmrta").run(generate_scenario(20, 3, seed=10001), seed=10001)
+    trips = sum(1 for d in episode.decisions if d["action"] != 0)
+    assert float(rows[2]["task_trips"]) == trips > 0
+    assert float(rows[2]["completion"]) == 100.0 * episode.completion_rate
+    assert "| 20x3 | bigmrta |" in printed and "| 20x3 | feasrnd |" in printed
+
+
+def test_trip_stats_refuses_test_seeds_and_unknown_allocators():
+    bench = load("trip_stats")
+    with pytest.raises(SystemExit):
+        bench.main(["--seed", "0"])
+    with pytest.raises(SystemExit):
+        bench.main(["--allocators", "no-such-allocator"])
