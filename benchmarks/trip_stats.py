@@ -119,9 +119,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 scenario = generate_scenario(grid_size.n_tasks, grid_size.n_robots, seed=seed)
                 for name in args.allocators:
                     episode = args.players[name].run(scenario, seed=seed)
-                    row = {"size": grid_size.label, "seed": seed, "allocator": name}
-                    row["completion"] = 100.0 * episode.completion_rate
-                    rows.append(row | trip_stats(episode.decisions))
+                    rows.append(
+                        {"size": grid_size.label, "seed": seed, "allocator": name}
+                        | {"completion": 100.0 * episode.completion_rate}
+                        | trip_stats(episode.decisions)
+                    )
                     bar.update(1)
     finally:
         bar.close()
@@ -138,17 +140,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         "| depot returns | waits |"
     )
     print("|---|---|--:|--:|--:|--:|--:|--:|")
-    lines = []
     for grid_size in args.sizes:
         for name in args.allocators:
             mine = [r for r in rows if r["size"] == grid_size.label and r["allocator"] == name]
             mean = {c: float(np.mean([r[c] for r in mine])) for c in COLUMNS}
-            lines.append(
+            print(
                 f"| {grid_size.label} | {name} | {mean['completion']:.1f} | "
                 f"{mean['task_trips']:.1f} | {mean['task_leg_s']:.1f} | "
                 f"{mean['delivered_per_trip']:.2f} | {mean['returns']:.1f} | {mean['waits']:.1f} |"
             )
-    print("\n".join(lines))
     return 0
 
 
