@@ -15,6 +15,7 @@ from mrta import Allocator, generate_scenario
 from mrta.nn.inputs import ModelInputs, from_observation, from_state
 from mrta.rl.checkpoint import model_checkpoint, save_checkpoint
 from mrta.rl.envs import TrainingEnv
+from mrta_plugins.capam.incentive import CapAMIncentive
 from mrta_plugins.capam.network import CapAMNet
 from mrta_plugins.capam.policy import CapAMPolicy
 
@@ -249,3 +250,116 @@ def test_the_expert_prior_is_checked() -> None:
         CapAMNet(hidden=16, heads=2, task_features=5, robot_features=8, prior="x")
     with pytest.raises(ValueError, match="prior = 'expert' reads observation v1"):
         CapAMNet(hidden=16, heads=2, prior="expert")
+
+
+def _v1_networks() -> list[CapAMNet]:
+    torch.manual_seed(6)
+    v1 = CapAMNet(hidden=16, heads=2, task_features=5, robot_features=8).eval()
+    prior = CapAMNet(hidden=16, heads=2, task_features=5, robot_features=8, prior="expert")
+    return [v1, prior.eval()]
+
+
+@pytest.mark.parametrize("kind", ["v0", "v1", "v1-prior"])
+def test_matched_rows_are_every_robots_own_capam_distribution(net: CapAMNet, kind: str) -> None:
+    # capam-matched reads every robot as the decider in one batched pass: row r is what
+    # CapAMPolicy gives robot r deciding in the same state (float32 rounding apart).
+    network = {"v0": net, "v1": _v1_networks()[0], "v1-prior": _v1_networks()[1]}[kind]
+    variants = {} if kind == "v0" else {"capacity": (3, 9), "release_fraction": 0.5}
+    incentive, policy = CapAMIncentive(network=network), CapAMPolicy(network=network)
+    states = [s for s, _ in random_states(40, 6, 4, seed=11)]
+    if variants:
+        states = list(_states_met(generate_scenario(40, 6, seed=3, **variants), every=7))
+    assert states
+    for state in states:
+        every = incentive.log_probs(state)
+        assert every.shape == (state.n_robots, 1 + state.n_tasks)
+        for robot in range(state.n_robots):
+            own = policy.log_probs(state, robot)
+            assert np.array_equal(np.isfinite(every[robot]), np.isfinite(own))
+            finite = np.isfinite(own)
+            assert np.allclose(every[robot, finite], own[finite], atol=1e-5)
+        some = np.array([0, state.n_robots - 1])
+        assert np.allclose(incentive.log_probs(state, some), every[some])
+
+
+def test_matched_weights_are_probabilities_on_feasible_edges(net: CapAMNet) -> None:
+    incentive = CapAMIncentive(network=net)
+    for state, robot in random_states(50, 6, 5, seed=12):
+        assert state.robot == robot
+        weights = incentive.weights(state)
+        logp = incentive.log_probs(state)[:, 1:]
+        assert weights.shape == state.feasible.shape
+        assert (weights[~state.feasible] == 0).all()
+        rows = state.feasible.any(1)
+        assert np.allclose(weights[rows], np.where(state.feasible, np.exp(logp), 0)[rows])
+        assert ((weights >= 0) & (weights <= 1)).all()
+        assert (weights.sum(1) <= 1 + 1e-6).all()
+    # A decider with no feasible task goes to the depot whatever the weights: none computed.
+    stuck = [
+        s
+        for s in _states_met(generate_scenario(50, 6, seed=12), every=1)
+        if not s.feasible[s.robot].any() and s.feasible.any()
+    ]
+    assert stuck
+    assert not incentive.weights(stuck[0]).any()
+
+
+def _states_met(scenario, every: int, limit: int = 200):
+    """Copies of the decision states of a Feas-Rnd episode of ``scenario``, one in ``every``."""
+    import copy
+
+    from mrta import CollectiveTransport
+
+    problem, rng = CollectiveTransport(), np.random.default_rng(0)
+    state = problem.reset(scenario)
+    for n, (robot, _) in enumerate(problem.decisions(state)):
+        if n >= limit:
+            return
+        if n % every == 0:
+            yield copy.deepcopy(state)
+        feasible = np.flatnonzero(state.feasible[robot])
+        problem.step(state, robot, int(rng.choice(feasible)) + 1 if feasible.size else 0)
+
+
+def test_capam_matched_plays_episodes_and_is_deterministic(net: CapAMNet) -> None:
+    # The decider takes its task in the hungarian matching of the weights (check=True
+    # validates every weight, matching and action); plain and with every variant.
+    for variants in ({}, {"capacity": (3, 9), "release_fraction": 0.5, "failure_fraction": 0.5}):
+        scenario = generate_scenario(40, 6, seed=4, **variants)
+        first = Allocator("capam-matched", network=net).run(scenario)
+        again = Allocator("capam-matched", network=net).run(scenario)
+        assert first.decisions == again.decisions
+        assert 0.0 < first.completion_rate <= 1.0
+    scenario = generate_scenario(30, 5, seed=8)
+    allocator = Allocator("capam-matched", network=net)
+    assert allocator.incentive.label == "CapAM (matched)"
+    problem_state = next(random_states(30, 5, 1, seed=8))[0]
+    weights = allocator.weights(problem_state)
+    from scipy.optimize import linear_sum_assignment
+
+    rows, cols = linear_sum_assignment(weights, maximize=True)
+    matched = dict(zip(rows.tolist(), cols.tolist(), strict=True))
+    expected = matched.get(problem_state.robot)
+    action = allocator.decide(problem_state, problem_state.robot)
+    if expected is None or weights[problem_state.robot, expected] <= 0:
+        assert action == 0
+    else:
+        assert weights[problem_state.robot, action - 1] == pytest.approx(
+            weights[problem_state.robot, expected]
+        )
+    assert Allocator("capam-matched", network=net).run(scenario).completion_rate > 0
+
+
+def test_capam_matched_bad_options_are_value_errors(net: CapAMNet) -> None:
+    with pytest.raises(ValueError, match="not a CapAMNet"):
+        CapAMIncentive(network=torch.nn.Linear(2, 2))
+    with pytest.raises(ValueError, match="threads"):
+        CapAMIncentive(network=net, threads=0)
+    with pytest.raises(ValueError, match="units"):
+        Allocator("capam-matched", network=net, units="km")
+    with pytest.raises(ValueError, match="unknown option 'sample'"):
+        Allocator("capam-matched", sample=True)
+    v1 = _v1_networks()[0]
+    with pytest.raises(ValueError, match="scale-free already"):
+        CapAMIncentive(network=v1, units="scenario")
+    assert "units='scenario'" in repr(CapAMIncentive(network=net, units="scenario"))

@@ -9,7 +9,7 @@ from decision_states import random_states
 
 from mrta import CollectiveTransport, generate_scenario
 from mrta.nn.inputs import from_state
-from mrta.nn.prior import expert_actions, expert_log_incentive
+from mrta.nn.prior import expert_actions, expert_assignment, expert_log_incentive
 from mrta_plugins.bigmrta import ExpertIncentive
 
 VARIANTS = {
@@ -114,3 +114,18 @@ def test_expert_actions_send_a_robot_without_an_edge_home() -> None:
     x = from_state(state, observation="v1")
     x = x._replace(bigraph_mask=x.bigraph_mask & False)
     assert int(expert_actions(x)[0]) == 0
+
+
+def test_expert_assignment_is_one_matching_with_the_deciders_action_in_it() -> None:
+    # Every robot's action in the expert's matching: the decider's is expert_actions', no task
+    # is taken twice, and every action taken is one of the robot's edges.
+    for state in variant_states(80, seed=7):
+        x = from_state(state, observation="v1")
+        every = expert_assignment(x)[0].numpy()
+        assert every.shape == (state.n_robots,)
+        assert every[state.robot] == int(expert_actions(x)[0])
+        taken = every[every > 0]
+        assert len(set(taken.tolist())) == taken.size
+        for robot in np.flatnonzero(every):
+            assert x.bigraph_mask[0, robot, every[robot] - 1]
+        assert (every[~x.bigraph_mask[0].numpy().any(1)] == 0).all()

@@ -72,6 +72,18 @@ def expert_actions(x: ModelInputs) -> torch.Tensor:
     of them, which may not be the hungarian matcher's. No gradient flows through it (an
     input, not a parameter).
     """
+    return _expert_matching(x, every_robot=False)
+
+
+def expert_assignment(x: ModelInputs) -> torch.Tensor:
+    """(B, R) int64: every robot's action in the matching of :func:`expert_actions` (1 + its
+    task, or 0 when it has no edge or is left unmatched); the decider's column is
+    :func:`expert_actions`."""
+    return _expert_matching(x, every_robot=True)
+
+
+def _expert_matching(x: ModelInputs, every_robot: bool) -> torch.Tensor:
+    """The actions of the deciders (B,) or of every robot (B, R) in the expert's matchings."""
     from scipy.optimize import linear_sum_assignment
 
     from mrta.bigraph import edge_lines
@@ -81,16 +93,21 @@ def expert_actions(x: ModelInputs) -> torch.Tensor:
         weights = torch.exp(expert_log_incentive(x)).masked_fill(~edges, 0.0)
         w, e = weights.double().numpy(), edges.numpy()
         deciders = x.robot.numpy()
-    out = np.zeros(w.shape[0], dtype=np.int64)
+    out = np.zeros(w.shape[:2] if every_robot else w.shape[0], dtype=np.int64)
     for b in range(w.shape[0]):
         d = int(deciders[b])
-        if not e[b, d].any():
+        if not (e[b].any() if every_robot else e[b, d].any()):
             continue  # no edge: the depot
         rows, cols = edge_lines(e[b])
         r, c = linear_sum_assignment(w[b][np.ix_(rows, cols)], maximize=True)
-        hit = np.flatnonzero(rows[r] == d)
-        if hit.size and w[b, d, cols[c[hit[0]]]] > 0:
-            out[b] = 1 + cols[c[hit[0]]]
+        robots, tasks = rows[r], cols[c]
+        positive = w[b, robots, tasks] > 0
+        if every_robot:
+            out[b, robots[positive]] = 1 + tasks[positive]
+            continue
+        hit = np.flatnonzero((robots == d) & positive)
+        if hit.size:
+            out[b] = 1 + tasks[hit[0]]
     return torch.from_numpy(out)
 
 

@@ -7,6 +7,8 @@ needs as the learned model ``capam`` (:mod:`mrta_plugins.capam.learned`).
 
 - :mod:`mrta_plugins.capam.network`: the network (``CapAMNet``);
 - :mod:`mrta_plugins.capam.policy`: the Policy that plays a trained network;
+- :mod:`mrta_plugins.capam.incentive`: ``capam-matched``, every robot's probabilities of the
+  same network as bigraph weights, matched (``Allocator("capam-matched")``);
 - :mod:`mrta_plugins.capam.learned`: the stable-baselines3 policy and the warm-start loss.
 
 torch is imported only when the policy is built (stable-baselines3 only when training), so
@@ -19,7 +21,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from mrta.hookspecs import Register, hookimpl
-from mrta.interfaces import Policy
+from mrta.interfaces import IncentiveModel, Policy
 from mrta.rl.learned import LearnedModel
 
 
@@ -40,6 +42,22 @@ def create(
     return CapAMPolicy(checkpoint, network=network, sample=sample, threads=threads, units=units)
 
 
+def create_matched(
+    checkpoint: str | Path | None = None,
+    *,
+    network: Any = None,
+    threads: int | None = 1,
+    units: Literal["paper", "scenario"] = "paper",
+) -> IncentiveModel:
+    """Build CapAM matched (see :class:`mrta_plugins.capam.incentive.CapAMIncentive`): every
+    robot's CapAM probabilities as bigraph weights, matched like BiG-MRTA's."""
+    try:
+        from mrta_plugins.capam.incentive import CapAMIncentive
+    except ImportError as exc:
+        raise ValueError(f"capam-matched needs torch (pip install 'mrta[rl]'): {exc}") from None
+    return CapAMIncentive(checkpoint, network=network, threads=threads, units=units)
+
+
 def create_learned() -> LearnedModel:
     """The learned model ``capam`` (:func:`mrta_plugins.capam.learned.learned_model`)."""
     try:
@@ -54,6 +72,11 @@ def create_learned() -> LearnedModel:
 @hookimpl
 def register_policies(register: Register) -> None:
     register("capam", create)
+
+
+@hookimpl
+def register_incentives(register: Register) -> None:
+    register("capam-matched", create_matched)
 
 
 @hookimpl

@@ -29,7 +29,7 @@ from mrta.features import ROBOT_FEATURES, TASK_FEATURES, observation_of
 from mrta.nn.attention import AttentionDecoder, DecoderKeys, MultiHeadAttention
 from mrta.nn.gcaps import GCAPSEncoder, masked_mean
 from mrta.nn.inputs import ModelInputs, robot_node_features, task_node_features
-from mrta.nn.prior import check_prior, expert_actions
+from mrta.nn.prior import check_prior, expert_actions, expert_assignment
 from mrta.rl.learned import check_architecture
 
 #: The range of each integer hyperparameter: a sanity bound, checked before anything is
@@ -149,6 +149,46 @@ class CapAMNet(nn.Module):
         logits = logits.masked_fill(~x.action_mask, -math.inf)
         value = self.value_head(torch.cat([tasks.pooled, context, x.time], -1)).squeeze(-1)
         return torch.log_softmax(logits, -1), value.float()
+
+    def forward_robots(
+        self, x: ModelInputs, tasks: CapAMTasks, robots: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """(B, Q, 1 + T) log-probabilities of the actions of the robots ``robots`` (Q indices;
+        None: all R), each read as the decider of the same state (the row of ``x.robot`` is
+        :meth:`forward_encoded`'s output, equal to rounding): one batched pass, the robots
+        as the queries of the peer attention and the pointer. A robot's actions are the depot
+        and its feasible tasks (``x.bigraph_mask``); one with no feasible task has the depot
+        only."""
+        embedded = self.robot_embed(robot_node_features(x))  # (B, R, h)
+        feasible = x.bigraph_mask
+        if robots is not None:
+            queries, feasible = embedded[:, robots], feasible[:, robots]
+        else:
+            queries = embedded
+        n_q = queries.shape[1]
+        peers = self.peers(queries, embedded, x.robot_mask)  # (B, Q, h)
+        pooled = tasks.pooled.unsqueeze(1).expand(-1, n_q, -1)
+        now = x.time.unsqueeze(1).expand(-1, n_q, -1)
+        context = self.context(torch.cat([pooled, queries, peers, now], -1))
+        mask = torch.cat([torch.ones_like(feasible[..., :1]), feasible], -1)  # (B, Q, 1 + T)
+        logits = self.clip * torch.tanh(self.decoder(context, tasks.keys, mask))
+        if self.prior == "expert":
+            actions = expert_assignment(x)
+            if robots is not None:
+                actions = actions[:, robots]
+            logits = logits + self._expert_bonus_robots(actions, mask, logits.dtype)
+        return torch.log_softmax(logits.masked_fill(~mask, -math.inf), -1)
+
+    def _expert_bonus_robots(
+        self, actions: torch.Tensor, mask: torch.Tensor, dtype: torch.dtype
+    ) -> torch.Tensor:
+        """(B, Q, 1 + T): :meth:`_expert_bonus` for several robots, ``actions`` (B, Q) their
+        actions in the expert's matching (n: each robot's own feasible tasks)."""
+        feasible = mask[..., 1:].sum(-1).clamp_min(1).to(torch.float32)
+        gain = (torch.log(feasible) + self.prior_gain.float()).unsqueeze(-1)
+        bonus = torch.zeros(mask.shape, dtype=torch.float32, device=mask.device)
+        bonus.scatter_(-1, actions.to(mask.device).unsqueeze(-1), gain)
+        return bonus.to(dtype)
 
     def _expert_bonus(self, x: ModelInputs, dtype: torch.dtype) -> torch.Tensor:
         """(B, 1 + T): log(n) + g on the expert's action, 0 elsewhere (n: feasible tasks)."""
