@@ -588,6 +588,7 @@ def test_built_ins_come_first_in_the_default_order(monkeypatch):
         "bigcam-nearest",
         "bigmrta",
         "capam",
+        "capam-matched",
         "feasrnd",
         "aaa",
     ]

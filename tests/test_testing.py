@@ -30,7 +30,7 @@ from mrta import testing as mt
 from mrta.testing import CheckError, check_incentive, check_matcher, check_policy, check_trace
 
 BUILTINS = {
-    "incentive": {"bigmrta", "bigcam", "bigcam-nearest"},
+    "incentive": {"bigmrta", "bigcam", "bigcam-nearest", "capam-matched"},
     "matcher": {"hungarian", "scipy", "dynamic", "networkx"},
     "policy": {"feasrnd", "capam", "routes"},
 }

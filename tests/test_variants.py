@@ -251,11 +251,19 @@ def test_an_arrival_at_exactly_the_failure_time_lands():
 
 
 # ---- every allocator, every variant --------------------------------------------------------
-ALLOCATORS = ["bigmrta", "feasrnd", "capam", "bigcam", "bigcam-nearest", "rollout"]
+ALLOCATORS = [
+    "bigmrta",
+    "feasrnd",
+    "capam",
+    "capam-matched",
+    "bigcam",
+    "bigcam-nearest",
+    "rollout",
+]
 
 
 def _allocator(name):
-    if name in ("capam", "bigcam", "bigcam-nearest"):
+    if name in ("capam", "capam-matched", "bigcam", "bigcam-nearest"):
         pytest.importorskip("torch")
     return Allocator(name)
 
