@@ -13,7 +13,15 @@ import numpy as np
 
 from mrta import plugins
 from mrta.bigraph import edge_lines
-from mrta.interfaces import DEPOT, DecisionState, IncentiveModel, Matcher, Policy, Problem
+from mrta.interfaces import (
+    DEPOT,
+    UNMATCHED,
+    DecisionState,
+    IncentiveModel,
+    Matcher,
+    Policy,
+    Problem,
+)
 from mrta.plugins import PluginError
 from mrta.scenario import DEFAULT_PROBLEM
 from mrta.simulate import Episode, run_episode
@@ -68,6 +76,11 @@ class Allocator(Policy[DecisionState]):
             matchings: length, range, no task twice, only positive edges; actions: the
             problem's ``check_action``). Errors are PluginError naming the plugin, its package
             and the decision.
+        unmatched: what a decider the matching leaves unmatched does: ``"depot"`` (it goes to
+            the depot, or waits there: the paper's rule) or ``"best"`` (it takes its
+            highest-weight edge instead; the depot only when it has none). None: the
+            incentive's own ``unmatched`` attribute when it declares one (``capam-matched``:
+            ``"best"``), else ``"depot"``. Incentive allocators only.
         **options: passed to the named plugin's factory (e.g. ``checkpoint=...``), checked
             against its signature.
     """
@@ -82,6 +95,7 @@ class Allocator(Policy[DecisionState]):
         problem: Problem[Any] | str | None = None,
         seed: int | None = 0,
         check: bool = True,
+        unmatched: str | None = None,
         **options: Any,
     ) -> None:
         self.seed = seed
@@ -138,9 +152,23 @@ class Allocator(Policy[DecisionState]):
             self.policy = policy
             self.name = name or getattr(policy, "name", "") or type(policy).__name__
             parts.append(("policy", policy))
+        #: What an unmatched decider does: "depot" or "best" (see ``unmatched`` above).
+        self.unmatched = self._unmatched(unmatched)
         #: kind -> provenance of each part ({kind, name, plugin, package, version}).
         self.parts = {kind: _provenance(kind, part, entries.get(kind)) for kind, part in parts}
         self._labels = {kind: self._label(info) for kind, info in self.parts.items()}
+
+    def _unmatched(self, given: str | None) -> str:
+        """The rule for an unmatched decider: ``given``, else the incentive's, else "depot"."""
+        if given is not None and self.incentive is None:
+            raise ValueError("Allocator: unmatched applies only to an incentive, not a policy")
+        source = "unmatched"
+        if given is None:
+            given = getattr(self.incentive, "unmatched", "depot")
+            source = f"{self.name}'s unmatched attribute"
+        if given not in UNMATCHED:
+            raise ValueError(f"Allocator: {source} {given!r} must be one of {', '.join(UNMATCHED)}")
+        return str(given)
 
     @staticmethod
     def _label(info: dict[str, str]) -> str:
@@ -150,7 +178,11 @@ class Allocator(Policy[DecisionState]):
     def __repr__(self) -> str:
         if self.policy is not None:
             return f"Allocator({self.name!r}, policy={self.policy!r})"
-        return f"Allocator({self.name!r}, incentive={self.incentive!r}, matcher={self.matcher!r})"
+        rule = f", unmatched={self.unmatched!r}" if self.unmatched != "depot" else ""
+        return (
+            f"Allocator({self.name!r}, incentive={self.incentive!r}, matcher={self.matcher!r}"
+            f"{rule})"
+        )
 
     def provenance(self) -> list[dict[str, str]]:
         """The package and version of every part that plays (what traces and rows record)."""
@@ -249,12 +281,15 @@ class Allocator(Policy[DecisionState]):
             where = np.ix_(rows, cols)
             block = self._mask_all(weights[where], feasible[where], reuse=False)
         row = robot if rows is None else int(np.searchsorted(rows, robot))
+        own = block[row].copy() if self.unmatched == "best" else None  # before the matcher runs
         assignment = self._call("matcher", self.matcher.match, block, state=state)
         if self.check:
             self._check_matching(state, block, assignment)
         task = int(assignment[row])
         if task < 0:
-            return DEPOT
+            if own is None or not (own > 0).any():
+                return DEPOT
+            task = int(np.argmax(own))  # "best": its own highest-weight edge (first of ties)
         return (task if cols is None else int(cols[task])) + 1
 
     def _mask_all(

@@ -27,6 +27,10 @@ if TYPE_CHECKING:
     from mrta.scenario import Scenario
 
 DEPOT = 0
+#: What a decider the matching leaves unmatched does (``IncentiveModel.unmatched``,
+#: ``Allocator(unmatched=...)``): go to (or wait at) the depot, the paper's rule, or take its
+#: own highest-weight edge.
+UNMATCHED = ("depot", "best")
 
 
 @runtime_checkable
@@ -204,13 +208,16 @@ class IncentiveModel(ABC, Generic[S]):
     removes those edges whatever the incentive says. ``problems``: the names of the
     Problems it can weigh (None: any, it reads only the DecisionState contract). ``label``:
     how reports and plots name it (default: its name). ``benchmark``: False keeps it out of
-    ``mrta benchmark``'s default set (it can still be asked for by name).
+    ``mrta benchmark``'s default set (it can still be asked for by name). ``unmatched``: what
+    the Allocator does with a decider the matching leaves unmatched, unless told otherwise
+    (:data:`UNMATCHED`: ``"depot"``, the paper's rule, or ``"best"``, its highest-weight edge).
     """
 
     name: str = ""
     label: str = ""
     problems: tuple[str, ...] | None = None
     benchmark: bool = True
+    unmatched: str = "depot"
 
     def reset(self, scenario: Any, rng: np.random.Generator) -> None:
         """Called at the start of every episode (with the episode's seeded generator)."""

@@ -88,6 +88,77 @@ def test_unmatched_robot_goes_to_the_depot():
     assert Allocator(incentive=OnlyRobotZero()).decide(state, 1) == DEPOT
 
 
+class _OnlyTaskZero(IncentiveModel):
+    """Every robot weighs task 1 (column 0) alone, robot r with weight 1 + r, the decider with
+    0.5: another robot holds it in the maximum-weight matching and the decider is unmatched."""
+
+    def __init__(self, decider, unmatched=None):
+        self.decider = decider
+        if unmatched is not None:
+            self.unmatched = unmatched
+
+    def weights(self, state):
+        w = np.zeros(state.feasible.shape)
+        w[:, 0] = state.feasible[:, 0] * (1.0 + np.arange(state.feasible.shape[0]))
+        w[self.decider, 0] = 0.5
+        w[self.decider, 1:] = 0.0
+        return w
+
+
+@pytest.mark.parametrize("size", [(12, 3), (400, 20)])  # the whole matrix, and the block
+def test_an_unmatched_decider_takes_its_best_edge_with_unmatched_best(size):
+    state = CollectiveTransport().reset(generate_scenario(*size, seed=1))
+    robot = state.robot
+    assert state.feasible[:, 0].sum() >= 2 and state.feasible[robot, 0]
+    assert Allocator(incentive=_OnlyTaskZero(robot)).decide(state, robot) == DEPOT
+    assert Allocator(incentive=_OnlyTaskZero(robot), unmatched="best").decide(state, robot) == 1
+    # The incentive's own attribute is the default; the Allocator's argument wins over it.
+    assert Allocator(incentive=_OnlyTaskZero(robot, "best")).decide(state, robot) == 1
+    given = Allocator(incentive=_OnlyTaskZero(robot, "best"), unmatched="depot")
+    assert given.decide(state, robot) == DEPOT
+
+
+def test_unmatched_best_still_waits_without_an_edge_and_is_checked():
+    class OnlyRobotZero(IncentiveModel):
+        def weights(self, state):
+            w = np.zeros(state.feasible.shape)
+            w[0] = state.feasible[0]
+            return w
+
+    problem = CollectiveTransport()
+    state = problem.reset(generate_scenario(10, 3, seed=0))
+    decisions = problem.decisions(state)
+    robot, _ = next(decisions)
+    problem.step(state, robot, int(np.flatnonzero(state.feasible[robot])[0]) + 1)
+    assert next(decisions)[0] == 1 and state.feasible[1].any()  # robot 1: feasible, no edge
+    assert Allocator(incentive=OnlyRobotZero(), unmatched="best").decide(state, 1) == DEPOT
+    with pytest.raises(ValueError, match="unmatched 'wait' must be one of depot, best"):
+        Allocator("bigmrta", unmatched="wait")
+    with pytest.raises(ValueError, match="unmatched applies only to an incentive"):
+        Allocator("feasrnd", unmatched="best")
+    with pytest.raises(ValueError, match="unmatched: 'x' must be one of depot, best"):
+        ExpertIncentive(unmatched="x")
+    broken = OnlyRobotZero()
+    broken.unmatched = "never"
+    with pytest.raises(ValueError, match="unmatched attribute 'never'"):
+        Allocator(incentive=broken)
+    assert "unmatched='best'" in repr(Allocator("bigmrta", unmatched="best"))
+    assert "unmatched" not in repr(Allocator("bigmrta"))
+
+
+def test_unmatched_depot_is_the_default_and_best_waits_less():
+    # The default rule is the paper's (the traces of a plain allocator do not change); with
+    # "best" the robots BiG-MRTA leaves unmatched take a task instead of waiting.
+    scenario = generate_scenario(40, 12, seed=3)
+    paper = Allocator("bigmrta").run(scenario)
+    assert paper.decisions == Allocator("bigmrta", unmatched="depot").run(scenario).decisions
+    best = Allocator("bigmrta", unmatched="best").run(scenario)
+    assert 0.0 < best.completion_rate <= 1.0
+    waits = [d for d in paper.decisions if d["action"] == 0]
+    assert waits  # 12 robots for 40 tasks: BiG-MRTA leaves some unmatched
+    assert len([d for d in best.decisions if d["action"] == 0]) < len(waits)
+
+
 def test_infeasible_edges_are_removed():
     class Everywhere(IncentiveModel):
         def weights(self, state):

@@ -330,24 +330,26 @@ def test_capam_matched_plays_episodes_and_is_deterministic(net: CapAMNet) -> Non
         again = Allocator("capam-matched", network=net).run(scenario)
         assert first.decisions == again.decisions
         assert 0.0 < first.completion_rate <= 1.0
-    scenario = generate_scenario(30, 5, seed=8)
     allocator = Allocator("capam-matched", network=net)
-    assert allocator.incentive.label == "CapAM (matched)"
-    problem_state = next(random_states(30, 5, 1, seed=8))[0]
-    weights = allocator.weights(problem_state)
+    assert allocator.incentive.label == "CapAM (matched)" and allocator.unmatched == "best"
+    waits = Allocator("capam-matched", network=net, unmatched="depot")
     from scipy.optimize import linear_sum_assignment
 
-    rows, cols = linear_sum_assignment(weights, maximize=True)
-    matched = dict(zip(rows.tolist(), cols.tolist(), strict=True))
-    expected = matched.get(problem_state.robot)
-    action = allocator.decide(problem_state, problem_state.robot)
-    if expected is None or weights[problem_state.robot, expected] <= 0:
-        assert action == 0
-    else:
-        assert weights[problem_state.robot, action - 1] == pytest.approx(
-            weights[problem_state.robot, expected]
-        )
-    assert Allocator("capam-matched", network=net).run(scenario).completion_rate > 0
+    seen = {"matched": 0, "unmatched": 0}
+    for state, robot in random_states(30, 8, 40, seed=8):
+        weights = allocator.weights(state)
+        rows, cols = linear_sum_assignment(weights, maximize=True)
+        task = dict(zip(rows.tolist(), cols.tolist(), strict=True)).get(robot)
+        action = allocator.decide(state, robot)
+        if task is not None and weights[robot, task] > 0:  # matched: its matched task (or a tie)
+            seen["matched"] += 1
+            assert weights[robot, action - 1] == pytest.approx(weights[robot, task])
+            assert waits.decide(state, robot) == action
+        else:  # unmatched: its own most probable task ("best"), or the depot ("depot")
+            seen["unmatched"] += 1
+            assert action == 1 + int(np.argmax(weights[robot]))
+            assert waits.decide(state, robot) == 0
+    assert seen["matched"] and seen["unmatched"]
 
 
 def test_capam_matched_bad_options_are_value_errors(net: CapAMNet) -> None:
@@ -359,6 +361,10 @@ def test_capam_matched_bad_options_are_value_errors(net: CapAMNet) -> None:
         Allocator("capam-matched", network=net, units="km")
     with pytest.raises(ValueError, match="unknown option 'sample'"):
         Allocator("capam-matched", sample=True)
+    with pytest.raises(ValueError, match="unmatched: 'wait' must be one of depot, best"):
+        CapAMIncentive(network=net, unmatched="wait")
+    with pytest.raises(ValueError, match="unmatched"):  # typed by the factory's signature
+        Allocator("capam-matched", network=net, unmatched="wait")
     v1 = _v1_networks()[0]
     with pytest.raises(ValueError, match="scale-free already"):
         CapAMIncentive(network=v1, units="scenario")

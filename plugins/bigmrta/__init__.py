@@ -26,7 +26,7 @@ import numpy as np
 
 from mrta.features import horizon
 from mrta.hookspecs import Register, hookimpl
-from mrta.interfaces import IncentiveModel, TransportState
+from mrta.interfaces import UNMATCHED, IncentiveModel, TransportState
 
 #: Bigraphs with fewer robot-task pairs are recomputed in full at every call (measured: at
 #: 100/24 a full recomputation is ~2 us per decision cheaper, at 250/30 ~12 us dearer).
@@ -41,6 +41,9 @@ class ExpertIncentive(IncentiveModel[TransportState]):
             deadline), or ``"deadline"``: the scenario's own time scale, the latest deadline of
             the tasks released by the decision (docs/optimality.md, "The time scale"); it never
             reads an unreleased task's deadline.
+        unmatched: what the Allocator does with a decider the matching leaves unmatched:
+            ``"depot"`` (the paper's: it goes to, or waits at, the depot) or ``"best"`` (it
+            takes its highest-incentive task; docs/learned.md, "CapAM matched").
 
     ``weights`` returns the incentive's own (N_R, N_T) buffer as a read-only array: it is
     overwritten by the next call, so copy it to keep it.
@@ -50,7 +53,15 @@ class ExpertIncentive(IncentiveModel[TransportState]):
     problems = ("collective-transport",)
     label = "BiG-MRTA"  # how reports name it
 
-    def __init__(self, alpha: float | Literal["deadline"] = 550.0) -> None:
+    def __init__(
+        self,
+        alpha: float | Literal["deadline"] = 550.0,
+        unmatched: Literal["depot", "best"] = "depot",
+    ) -> None:
+        if unmatched not in UNMATCHED:
+            raise ValueError(f"unmatched: {unmatched!r} must be one of {', '.join(UNMATCHED)}")
+        #: What an unmatched decider does (the Allocator's rule unless it is given another).
+        self.unmatched: str = unmatched
         #: True when alpha follows the scenario (``alpha="deadline"``).
         self.by_deadline = alpha == "deadline"
         if self.by_deadline:
@@ -71,7 +82,8 @@ class ExpertIncentive(IncentiveModel[TransportState]):
 
     def __repr__(self) -> str:
         alpha = "deadline" if self.by_deadline else self.alpha
-        return f"ExpertIncentive(alpha={alpha!r})"
+        rule = f", unmatched={self.unmatched!r}" if self.unmatched != "depot" else ""
+        return f"ExpertIncentive(alpha={alpha!r}{rule})"
 
     def _deadline_scale(self, state: TransportState) -> float:
         """The latest deadline among the tasks released by now, s (``alpha="deadline"``):

@@ -48,6 +48,7 @@ def create_matched(
     network: Any = None,
     threads: int | None = 1,
     units: Literal["paper", "scenario"] = "paper",
+    unmatched: Literal["best", "depot"] = "best",
 ) -> IncentiveModel:
     """Build CapAM matched (see :class:`mrta_plugins.capam.incentive.CapAMIncentive`): every
     robot's CapAM probabilities as bigraph weights, matched like BiG-MRTA's."""
@@ -55,7 +56,9 @@ def create_matched(
         from mrta_plugins.capam.incentive import CapAMIncentive
     except ImportError as exc:
         raise ValueError(f"capam-matched needs torch (pip install 'mrta[rl]'): {exc}") from None
-    return CapAMIncentive(checkpoint, network=network, threads=threads, units=units)
+    return CapAMIncentive(
+        checkpoint, network=network, threads=threads, units=units, unmatched=unmatched
+    )
 
 
 def create_learned() -> LearnedModel:

@@ -4,9 +4,11 @@ CapAM (:mod:`mrta_plugins.capam.policy`) picks the deciding robot's task alone. 
 IncentiveModel reads the same network for every robot, each as the decider of the current
 state, and weights edge (r, i) with ``p_r(i)``, the probability CapAM gives robot r taking task
 i; the hungarian matcher then takes the maximum-weight matching and the decider goes to its
-matched task (or waits at the depot when it is left unmatched), as BiG-MRTA's robots do. The
-decider's row is exactly CapAM's own distribution (tests/test_capam.py checks it); what the
-matching adds is that a task another robot wants more is left to it.
+matched task. A decider the matching leaves unmatched takes its own most probable task
+(``unmatched="best"``, the default, chosen on validation: docs/learned.md) or waits at the
+depot as BiG-MRTA's robots do (``unmatched="depot"``). The decider's row is exactly CapAM's own
+distribution (tests/test_capam.py checks it); what the matching adds is that a task another
+robot wants more is left to it.
 
 Only the current state is read (every robot's destination, range, payload and next decision
 time, the released tasks): it is online like every allocator (docs/problem.md).
@@ -21,7 +23,7 @@ from typing import Any, cast
 import numpy as np
 import torch
 
-from mrta.interfaces import IncentiveModel, TransportState
+from mrta.interfaces import UNMATCHED, IncentiveModel, TransportState
 from mrta.nn.inputs import TaskCache, check_units, live_inputs
 from mrta.rl.checkpoint import load_network, resolve_checkpoint
 from mrta_plugins.capam.network import CapAMNet
@@ -38,6 +40,10 @@ class CapAMIncentive(IncentiveModel[TransportState]):
         threads: torch CPU threads (None: leave torch's setting).
         units: ``"paper"`` or ``"scenario"`` (a v0 network only), as
             :class:`mrta_plugins.capam.policy.CapAMPolicy`.
+        unmatched: what the Allocator does with a decider the matching leaves unmatched:
+            ``"best"`` (default: it takes its own most probable task, CapAM's choice among
+            its tasks) or ``"depot"`` (it waits, as BiG-MRTA's robots do); see
+            :class:`mrta.Allocator`.
 
     ``weights`` returns a fresh (N_R, N_T) array of probabilities in [0, 1].
     """
@@ -53,6 +59,7 @@ class CapAMIncentive(IncentiveModel[TransportState]):
         network: CapAMNet | None = None,
         threads: int | None = None,
         units: str = "paper",
+        unmatched: str = "best",
     ) -> None:
         if network is None:
             path = resolve_checkpoint("capam", checkpoint, PACKAGE)
@@ -68,11 +75,16 @@ class CapAMIncentive(IncentiveModel[TransportState]):
         #: The observation version the network reads (its feature widths; docs/env.md).
         self.observation: str = network.observation
         self.units = check_units(units, self.observation)
+        if unmatched not in UNMATCHED:
+            raise ValueError(f"unmatched: {unmatched!r} must be one of {', '.join(UNMATCHED)}")
+        #: What an unmatched decider does (the Allocator's rule unless it is given another).
+        self.unmatched = unmatched
         self._tasks = TaskCache()
 
     def __repr__(self) -> str:
         units = f", units={self.units!r}" if self.units != "paper" else ""
-        return f"CapAMIncentive(hidden={self.net.arch['hidden']}{units})"
+        rule = f", unmatched={self.unmatched!r}" if self.unmatched != "best" else ""
+        return f"CapAMIncentive(hidden={self.net.arch['hidden']}{units}{rule})"
 
     def reset(self, scenario: Any, rng: np.random.Generator) -> None:
         self._tasks.clear()
