@@ -72,20 +72,29 @@ def test_bigmrta_takes_its_matched_task():
     assert allocator.decide(state, state.robot) == assignment[state.robot] + 1
 
 
-def test_unmatched_robot_goes_to_the_depot():
-    class OnlyRobotZero(IncentiveModel):
-        def weights(self, state):
-            w = np.zeros(state.feasible.shape)
-            w[0] = state.feasible[0]
-            return w
+class _OnlyRobotZero(IncentiveModel):
+    """Edges for robot 0 only."""
 
+    def weights(self, state):
+        w = np.zeros(state.feasible.shape)
+        w[0] = state.feasible[0]
+        return w
+
+
+def _robot_one_deciding():
+    """A state where robot 1 decides, with feasible tasks (robot 0 took one first)."""
     problem = CollectiveTransport()
     state = problem.reset(generate_scenario(10, 3, seed=0))
     decisions = problem.decisions(state)
     robot, _ = next(decisions)
     problem.step(state, robot, int(np.flatnonzero(state.feasible[robot])[0]) + 1)
-    assert next(decisions)[0] == 1  # robot 1 now: it has no edge
-    assert Allocator(incentive=OnlyRobotZero()).decide(state, 1) == DEPOT
+    assert next(decisions)[0] == 1 and state.feasible[1].any()
+    return state
+
+
+def test_unmatched_robot_goes_to_the_depot():
+    state = _robot_one_deciding()  # robot 1 has no edge under _OnlyRobotZero
+    assert Allocator(incentive=_OnlyRobotZero()).decide(state, 1) == DEPOT
 
 
 class _OnlyTaskZero(IncentiveModel):
@@ -119,26 +128,15 @@ def test_an_unmatched_decider_takes_its_best_edge_with_unmatched_best(size):
 
 
 def test_unmatched_best_still_waits_without_an_edge_and_is_checked():
-    class OnlyRobotZero(IncentiveModel):
-        def weights(self, state):
-            w = np.zeros(state.feasible.shape)
-            w[0] = state.feasible[0]
-            return w
-
-    problem = CollectiveTransport()
-    state = problem.reset(generate_scenario(10, 3, seed=0))
-    decisions = problem.decisions(state)
-    robot, _ = next(decisions)
-    problem.step(state, robot, int(np.flatnonzero(state.feasible[robot])[0]) + 1)
-    assert next(decisions)[0] == 1 and state.feasible[1].any()  # robot 1: feasible, no edge
-    assert Allocator(incentive=OnlyRobotZero(), unmatched="best").decide(state, 1) == DEPOT
+    state = _robot_one_deciding()
+    assert Allocator(incentive=_OnlyRobotZero(), unmatched="best").decide(state, 1) == DEPOT
     with pytest.raises(ValueError, match="unmatched 'wait' must be one of depot, best"):
         Allocator("bigmrta", unmatched="wait")
     with pytest.raises(ValueError, match="unmatched applies only to an incentive"):
         Allocator("feasrnd", unmatched="best")
     with pytest.raises(ValueError, match="unmatched: 'x' must be one of depot, best"):
         ExpertIncentive(unmatched="x")
-    broken = OnlyRobotZero()
+    broken = _OnlyRobotZero()
     broken.unmatched = "never"
     with pytest.raises(ValueError, match="unmatched attribute 'never'"):
         Allocator(incentive=broken)

@@ -116,6 +116,16 @@ def from_observation(obs: dict[str, torch.Tensor]) -> ModelInputs:
     )
 
 
+def set_threads(threads: int | None) -> None:
+    """Set torch's CPU threads (None: leave torch's setting); ValueError unless an integer
+    >= 1 (the ``threads`` option of the learned plugins)."""
+    if threads is None:
+        return
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"threads: {threads!r} must be an integer >= 1")
+    torch.set_num_threads(threads)
+
+
 def check_units(units: str, observation: str) -> str:
     """``units`` of a learned plugin, checked: one of :data:`mrta.features.UNITS`, and
     ``"scenario"`` only for a v0 network (v1 is scale-free already)."""

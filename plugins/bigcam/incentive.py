@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from mrta.interfaces import IncentiveModel, TransportState
-from mrta.nn.inputs import TaskCache, check_units, from_state, select
+from mrta.nn.inputs import TaskCache, check_units, from_state, select, set_threads
 from mrta.rl.checkpoint import load_network, resolve_checkpoint
 from mrta_plugins.bigcam import network as bigcam_net
 from mrta_plugins.bigcam.network import BiGCAMNet
@@ -83,10 +83,7 @@ class BiGCAMIncentive(IncentiveModel[TransportState]):
                 )
         self.greedy = greedy or trained_greedy
         bigcam_net.greedy_log_weights(torch.zeros(1), torch.ones(1), self.greedy)  # validates
-        if threads is not None:
-            if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-                raise ValueError(f"threads: {threads!r} must be an integer >= 1")
-            torch.set_num_threads(threads)
+        set_threads(threads)
         self.net = network.eval()
         #: The observation version the network reads (its feature widths; docs/env.md).
         self.observation: str = network.observation

@@ -18,16 +18,15 @@ time, the released tasks): it is online like every allocator (docs/problem.md).
 from __future__ import annotations
 
 import os
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 import torch
 
 from mrta.interfaces import UNMATCHED, IncentiveModel, TransportState
 from mrta.nn.inputs import TaskCache, check_units, live_inputs
-from mrta.rl.checkpoint import load_network, resolve_checkpoint
 from mrta_plugins.capam.network import CapAMNet
-from mrta_plugins.capam.policy import PACKAGE
+from mrta_plugins.capam.policy import capam_network
 
 
 class CapAMIncentive(IncentiveModel[TransportState]):
@@ -61,19 +60,9 @@ class CapAMIncentive(IncentiveModel[TransportState]):
         units: str = "paper",
         unmatched: str = "best",
     ) -> None:
-        if network is None:
-            path = resolve_checkpoint("capam", checkpoint, PACKAGE)
-            loaded, _ = load_network(path, "capam", CapAMNet)
-            network = cast(CapAMNet, loaded)
-        elif not isinstance(network, CapAMNet):
-            raise ValueError(f"network: {type(network).__name__} is not a CapAMNet")
-        if threads is not None:
-            if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-                raise ValueError(f"threads: {threads!r} must be an integer >= 1")
-            torch.set_num_threads(threads)
-        self.net = network.eval()
+        self.net = capam_network(checkpoint, network, threads)
         #: The observation version the network reads (its feature widths; docs/env.md).
-        self.observation: str = network.observation
+        self.observation: str = self.net.observation
         self.units = check_units(units, self.observation)
         if unmatched not in UNMATCHED:
             raise ValueError(f"unmatched: {unmatched!r} must be one of {', '.join(UNMATCHED)}")

@@ -10,12 +10,28 @@ import numpy as np
 import torch
 
 from mrta.interfaces import DEPOT, Policy, TransportState
-from mrta.nn.inputs import TaskCache, check_units, live_inputs
+from mrta.nn.inputs import TaskCache, check_units, live_inputs, set_threads
 from mrta.rl.checkpoint import load_network, resolve_checkpoint
 from mrta_plugins.capam.network import CapAMNet, CapAMTasks
 
 #: The package whose ``models/`` folder holds the shipped checkpoints.
 PACKAGE = "mrta_plugins.capam"
+
+
+def capam_network(
+    checkpoint: str | os.PathLike[str] | None, network: CapAMNet | None, threads: int | None
+) -> CapAMNet:
+    """The CapAMNet a CapAM plugin plays, in eval mode: ``network`` if given (checked), else
+    the checkpoint's (a file, a run folder or a shipped model's name; None: the shipped
+    ``default``); torch's CPU threads set to ``threads`` (None: left)."""
+    if network is None:
+        path = resolve_checkpoint("capam", checkpoint, PACKAGE)
+        loaded, _ = load_network(path, "capam", CapAMNet)
+        network = cast(CapAMNet, loaded)
+    elif not isinstance(network, CapAMNet):
+        raise ValueError(f"network: {type(network).__name__} is not a CapAMNet")
+    set_threads(threads)
+    return network.eval()
 
 
 class CapAMPolicy(Policy[TransportState]):
@@ -45,19 +61,9 @@ class CapAMPolicy(Policy[TransportState]):
         threads: int | None = None,
         units: str = "paper",
     ) -> None:
-        if network is None:
-            path = resolve_checkpoint("capam", checkpoint, PACKAGE)
-            loaded, _ = load_network(path, "capam", CapAMNet)
-            network = cast(CapAMNet, loaded)
-        elif not isinstance(network, CapAMNet):
-            raise ValueError(f"network: {type(network).__name__} is not a CapAMNet")
-        if threads is not None:
-            if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-                raise ValueError(f"threads: {threads!r} must be an integer >= 1")
-            torch.set_num_threads(threads)
-        self.net = network.eval()
+        self.net = capam_network(checkpoint, network, threads)
         #: The observation version the network reads (its feature widths; docs/env.md).
-        self.observation: str = network.observation
+        self.observation: str = self.net.observation
         self.units = check_units(units, self.observation)
         self.sample = bool(sample)
         self.rng = np.random.default_rng(0)
