@@ -18,7 +18,7 @@ import json
 from mrta import Allocator, generate_scenario
 from mrta.bench.grid import QUICK_COUNT, QUICK_SIZES, episode_seed
 
-ALLOCATORS = ("bigmrta", "feasrnd", "capam", "bigcam", "bigcam-nearest")
+ALLOCATORS = ("bigmrta", "feasrnd", "capam", "capam-matched", "bigcam", "bigcam-nearest")
 
 
 def digests() -> dict[str, str]:
