@@ -15,12 +15,12 @@ from mrta import plugins
 from mrta.bigraph import edge_lines
 from mrta.interfaces import (
     DEPOT,
-    UNMATCHED,
     DecisionState,
     IncentiveModel,
     Matcher,
     Policy,
     Problem,
+    check_unmatched,
 )
 from mrta.plugins import PluginError
 from mrta.scenario import DEFAULT_PROBLEM
@@ -166,9 +166,7 @@ class Allocator(Policy[DecisionState]):
         if given is None:
             given = getattr(self.incentive, "unmatched", "depot")
             source = f"{self.name}'s unmatched attribute"
-        if given not in UNMATCHED:
-            raise ValueError(f"Allocator: {source} {given!r} must be one of {', '.join(UNMATCHED)}")
-        return str(given)
+        return check_unmatched(given, f"Allocator: {source}")
 
     @staticmethod
     def _label(info: dict[str, str]) -> str:

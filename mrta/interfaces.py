@@ -33,6 +33,13 @@ DEPOT = 0
 UNMATCHED = ("depot", "best")
 
 
+def check_unmatched(value: object, field: str = "unmatched:") -> str:
+    """``value`` if it is one of :data:`UNMATCHED`; else a ValueError naming ``field``."""
+    if value not in UNMATCHED:
+        raise ValueError(f"{field} {value!r} must be one of {', '.join(UNMATCHED)}")
+    return str(value)
+
+
 @runtime_checkable
 class DecisionState(Protocol):
     """What every allocator may read of any Problem's state (arrays are read-only).

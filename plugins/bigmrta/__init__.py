@@ -26,7 +26,7 @@ import numpy as np
 
 from mrta.features import horizon
 from mrta.hookspecs import Register, hookimpl
-from mrta.interfaces import UNMATCHED, IncentiveModel, TransportState
+from mrta.interfaces import IncentiveModel, TransportState, check_unmatched
 
 #: Bigraphs with fewer robot-task pairs are recomputed in full at every call (measured: at
 #: 100/24 a full recomputation is ~2 us per decision cheaper, at 250/30 ~12 us dearer).
@@ -58,10 +58,8 @@ class ExpertIncentive(IncentiveModel[TransportState]):
         alpha: float | Literal["deadline"] = 550.0,
         unmatched: Literal["depot", "best"] = "depot",
     ) -> None:
-        if unmatched not in UNMATCHED:
-            raise ValueError(f"unmatched: {unmatched!r} must be one of {', '.join(UNMATCHED)}")
         #: What an unmatched decider does (the Allocator's rule unless it is given another).
-        self.unmatched: str = unmatched
+        self.unmatched: str = check_unmatched(unmatched)
         #: True when alpha follows the scenario (``alpha="deadline"``).
         self.by_deadline = alpha == "deadline"
         if self.by_deadline:

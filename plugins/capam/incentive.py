@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from mrta.interfaces import UNMATCHED, IncentiveModel, TransportState
+from mrta.interfaces import IncentiveModel, TransportState, check_unmatched
 from mrta.nn.inputs import TaskCache, check_units, live_inputs
 from mrta_plugins.capam.network import CapAMNet
 from mrta_plugins.capam.policy import capam_network
@@ -64,10 +64,8 @@ class CapAMIncentive(IncentiveModel[TransportState]):
         #: The observation version the network reads (its feature widths; docs/env.md).
         self.observation: str = self.net.observation
         self.units = check_units(units, self.observation)
-        if unmatched not in UNMATCHED:
-            raise ValueError(f"unmatched: {unmatched!r} must be one of {', '.join(UNMATCHED)}")
         #: What an unmatched decider does (the Allocator's rule unless it is given another).
-        self.unmatched = unmatched
+        self.unmatched = check_unmatched(unmatched)
         self._tasks = TaskCache()
 
     def __repr__(self) -> str:

@@ -192,12 +192,8 @@ class CapAMNet(nn.Module):
 
     def _expert_bonus(self, x: ModelInputs, dtype: torch.dtype) -> torch.Tensor:
         """(B, 1 + T): log(n) + g on the expert's action, 0 elsewhere (n: feasible tasks)."""
-        actions = expert_actions(x).to(x.action_mask.device)
-        feasible = x.action_mask[:, 1:].sum(-1).clamp_min(1).to(torch.float32)
-        bonus = torch.zeros(x.action_mask.shape, dtype=torch.float32, device=actions.device)
-        rows = torch.arange(actions.shape[0], device=actions.device)
-        bonus[rows, actions] = torch.log(feasible) + self.prior_gain.float()
-        return bonus.to(dtype)
+        actions = expert_actions(x).unsqueeze(1)  # the decider: one query
+        return self._expert_bonus_robots(actions, x.action_mask.unsqueeze(1), dtype).squeeze(1)
 
     def forward(self, x: ModelInputs) -> tuple[torch.Tensor, torch.Tensor]:
         return self.forward_encoded(x, self.encode_tasks(x))
