@@ -353,8 +353,10 @@ def test_a_teachers_decisions_are_recorded_with_bigmrtas_weights() -> None:
     np.testing.assert_array_equal(same.actions, plain.actions)
     for a, b in zip(same.matching, plain.matching, strict=True):
         np.testing.assert_array_equal(a, b)
+    assert plain.teacher is None and same.teacher == repr(Allocator("bigmrta"))
     teacher = Allocator("feasrnd", seed=3)
     data = collect_expert_states(20, 3, episodes=3, seed=5, teacher=teacher)
+    assert data.teacher == repr(teacher) and data.subset(np.arange(4)).teacher == data.teacher
     again = collect_expert_states(20, 3, episodes=3, seed=5, teacher=Allocator("feasrnd", seed=3))
     np.testing.assert_array_equal(data.actions, again.actions)  # reset per episode: seeded
     assert not np.array_equal(data.actions[: plain.actions.size], plain.actions)
@@ -368,6 +370,26 @@ def test_a_teachers_decisions_are_recorded_with_bigmrtas_weights() -> None:
         assert np.unique(taken).size == taken.size  # a matching: no task twice
         assert (w[np.flatnonzero(matching >= 0), taken] > 0).all()  # on positive edges
         np.testing.assert_array_equal(matching, forced_matching(matcher, w, robot, int(action)))
+
+
+def test_the_agreement_with_a_teacher_scores_its_own_actions() -> None:
+    # A teacher's states: the agreement is the exact one (no BiG-MRTA-optimal ties), and the
+    # random score is the chance that a uniform feasible task is the teacher's action.
+    from mrta.rl.expert import agreement
+
+    data = collect_expert_states(20, 3, episodes=3, seed=5, teacher=Allocator("feasrnd", seed=1))
+    assert agreement(data.actions, data) == {
+        "agreement": 1.0,
+        "exact": 1.0,
+        "random": pytest.approx(
+            np.mean([1.0 / o["action_mask"][1:].sum() for o in data.observations])
+        ),
+    }
+    wrong = np.where(data.actions == 0, 1, 0)
+    scores = agreement(wrong, data)
+    assert scores["agreement"] == scores["exact"] == 0.0
+    plain = collect_expert_states(20, 3, episodes=3, seed=5)
+    assert agreement(plain.actions, plain)["agreement"] == 1.0
 
 
 def test_a_forced_matching_is_the_heaviest_with_the_deciders_action() -> None:
@@ -407,6 +429,16 @@ def test_sizes_read_from_config_json_are_bounded_before_allocating(tmp_path: Pat
     need = tiny_config("bigcam", tmp_path).memory_bytes()
     more = tiny_config("bigcam", tmp_path, init_from_expert=True).memory_bytes()
     assert 0 < need < more  # the expert's states count too
+    # On a mix each expert episode counts at its own size, weighted: a mix with a large entry
+    # of small weight needs less than one all at that size, more than one all small.
+    small, large = {"n_tasks": 15, "n_robots": 3}, {"n_tasks": 200, "n_robots": 40}
+    mixed = [{**small, "weight": 9}, {**large, "weight": 1}]
+    expert = {"init_from_expert": True, "expert_episodes": 50, "n_steps": 8}
+
+    def estimate(entries: list[dict]) -> int:
+        return tiny_config("capam", tmp_path, mix={"entries": entries}, **expert).memory_bytes()
+
+    assert estimate([small]) < estimate(mixed) < estimate([large])
 
 
 def test_resume_takes_another_precision(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -791,6 +823,31 @@ def test_a_run_fine_tunes_from_a_trained_models_weights(tmp_path: Path, capsys) 
     assert not (tmp_path / "d").exists()  # refused before anything was written
     assert main([*argv, "--hidden", "8", "--out", str(tmp_path / "e")]) == 0
     assert load_checkpoint(tmp_path / "e" / "model.pt").arch == source.arch
+
+
+def test_a_teacher_is_distilled_into_a_trained_models_weights(tmp_path: Path) -> None:
+    # --init-from with --init-from-expert and a teacher: the warm start fits the trained
+    # model's weights (not fresh ones) on the teacher's decisions. With a vanishing learning
+    # rate the model ends where it started; with a real one it moves toward the teacher.
+    first = training.train(tiny_config("capam", tmp_path / "a", steps=32), progress=False)
+    source = load_checkpoint(first.model_path).weights
+    changes = {"init_from": str(first.model_path), "arch": {}, "init_from_expert": True}
+    changes |= {"teacher": "feasrnd", "teacher_options": {"seed": 2}, "expert_episodes": 4}
+    changes |= {"expert_epochs": 2, "steps": 32, "n_steps": 16, "batch_size": 16}
+    changes |= {"lr": 1e-12, "expert_lr": 1e-12}
+    frozen = training.train(tiny_config("capam", tmp_path / "b", **changes), progress=False)
+    after = load_checkpoint(frozen.model_path)
+    for key, tensor in source.items():
+        assert torch.allclose(after.weights[key], tensor, atol=1e-8), key
+    warm = after.training["warm_start"]
+    assert warm["agreement"] == warm["agreement_exact"]  # against the teacher's own actions
+    saved = json.loads((tmp_path / "b" / "config.json").read_text())
+    assert saved["init_from"]["path"] == str(first.model_path)
+    assert saved["config"]["teacher"] == "feasrnd"
+    changes["expert_lr"] = 3e-3
+    moved = training.train(tiny_config("capam", tmp_path / "c", **changes), progress=False)
+    weights = load_checkpoint(moved.model_path).weights
+    assert any(not torch.allclose(weights[k], source[k]) for k in source)
 
 
 def test_fine_tuning_refuses_what_does_not_fit(tmp_path: Path) -> None:

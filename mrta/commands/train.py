@@ -244,6 +244,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--expert-epochs", type=positive_int, default=20, help="epochs of the warm start fit (20)"
     )
     c.add_argument(
+        "--expert-lr",
+        type=positive_float,
+        default=1e-3,
+        help="Adam learning rate of the warm start fit (1e-3; smaller to distil a teacher "
+        "into a trained model, --init-from)",
+    )
+    c.add_argument(
         "--expert-fit",
         choices=("all", "value"),
         default="all",
@@ -352,6 +359,7 @@ def run(args: argparse.Namespace) -> int:
             init_from_expert=args.init_from_expert,
             expert_episodes=args.expert_episodes,
             expert_epochs=args.expert_epochs,
+            expert_lr=args.expert_lr,
             expert_fit=args.expert_fit,
             teacher=args.teacher,
             teacher_options=dict(args.teacher_option),

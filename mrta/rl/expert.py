@@ -87,6 +87,8 @@ class ExpertData:
         returns: (N,) float32: reward still to come in the episode.
         episode: (N,) int: episode index.
         matching: per state, (n_robots,) int: the expert's matching (task column, -1 none).
+        teacher: the teacher that played instead of BiG-MRTA (its repr), None for BiG-MRTA:
+            :func:`agreement` then scores the teacher's own actions.
     """
 
     observations: list[dict[str, np.ndarray]]
@@ -95,6 +97,7 @@ class ExpertData:
     returns: np.ndarray
     episode: np.ndarray
     matching: list[np.ndarray]
+    teacher: str | None = None
 
     def __len__(self) -> int:
         return int(self.actions.size)
@@ -107,6 +110,7 @@ class ExpertData:
             self.returns[index],
             self.episode[index],
             [self.matching[int(k)] for k in index],
+            self.teacher,
         )
 
     def sizes(self) -> np.ndarray:
@@ -240,6 +244,7 @@ def collect_expert_states(
         np.asarray(returns, np.float32),
         np.asarray(episode, np.int64),
         matching,
+        None if teacher is None else repr(teacher),
     )
 
 
@@ -351,7 +356,25 @@ def agreement(actions: np.ndarray, data: ExpertData) -> dict[str, float]:
     ``agreement``: the action is expert-optimal (:func:`expert_optimal`); ``exact``: it is the
     expert's own action; ``random``: the expected ``agreement`` of a uniformly random feasible
     task (Feas-Rnd).
+
+    States of a teacher (``data.teacher``): ``agreement`` is ``exact``, the teacher's own
+    action (BiG-MRTA's optimal ones do not say what the teacher would do, and finding them
+    takes a matching per feasible action: minutes at 500 tasks), and ``random`` the chance that
+    a uniformly random feasible task is the teacher's.
     """
+    exact = float((actions == data.actions).mean())
+    if data.teacher is not None:
+        odds = [
+            (1.0 / m.sum() if action != DEPOT and m[action - 1] else 0.0)
+            if m.any()
+            else float(action == DEPOT)
+            for m, action in zip(
+                (o["action_mask"][1:].astype(bool) for o in data.observations),
+                data.actions,
+                strict=True,
+            )
+        ]
+        return {"agreement": exact, "exact": exact, "random": float(np.mean(odds))}
     matcher = plugins.create("matcher", "hungarian")
     hit, chance = np.zeros(len(data)), np.zeros(len(data))
     for k in range(len(data)):
@@ -361,7 +384,7 @@ def agreement(actions: np.ndarray, data: ExpertData) -> dict[str, float]:
         chance[k] = optimal[1:][feasible].mean() if feasible.any() else optimal[0]
     return {
         "agreement": float(hit.mean()),
-        "exact": float((actions == data.actions).mean()),
+        "exact": exact,
         "random": float(chance.mean()),
     }
 

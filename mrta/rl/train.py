@@ -249,10 +249,11 @@ class TrainConfig:
         if self.init_from is not None:
             if not isinstance(self.init_from, str) or not self.init_from:
                 raise ValueError(f"init_from: {self.init_from!r} must be a checkpoint's path")
-            if self.init_from_expert:
+            if self.init_from_expert and self.teacher_allocator() is None:
                 raise ValueError(
                     "init_from: starts from a trained model's weights; init_from_expert "
-                    "would fit them again on the expert (give one of the two)"
+                    "would fit them again on BiG-MRTA (give one of the two, or a teacher "
+                    "to distil into them)"
                 )
         if self.vec not in VECS:
             raise ValueError(f"vec: {self.vec!r} must be one of {', '.join(VECS)}")
@@ -316,7 +317,9 @@ class TrainConfig:
     def memory_bytes(self, learned: LearnedModel | None = None) -> int:
         """Estimated bytes of the run's rollout buffer (held twice while an update shuffles
         it), its envs' episodes and, with ``init_from_expert``, the expert's decision states
-        (about N_T + N_R per episode). The network and its activations are not included."""
+        (about N_T + N_R per episode, each cut to its scenario's size: on a mix, the mix's
+        weighted mean of that per episode). The network and its activations are not
+        included."""
         learned = learned or self.learned()
         t, r = self.sizes()
         # The training observation in the buffer (SB3 keeps each key's dtype): float32
@@ -327,10 +330,19 @@ class TrainConfig:
         step = observation + action + 4 * 6  # reward, return, value, log-prob, advantage, start
         rollout = 2 * min(self.n_steps, self.steps) * step
         envs = self.n_envs * (episode_bytes(t, r) + 2 * observation)
-        expert = 0
+        expert = 0.0
         if self.init_from_expert:
-            states = self.expert_episodes * (t + r)
-            expert = 2 * states * (observation + 4 * r * t + 8 * r)
+            mix = self.scenario_mix()
+            shares = (
+                [(e.n_tasks, e.n_robots, w) for e, w in zip(mix.entries, mix.weights, strict=True)]
+                if mix is not None
+                else [(t, r, 1.0)]
+            )
+            total = sum(w for _, _, w in shares)
+            for n_t, n_r, w in shares:
+                cut = 4 * (n_tf * n_t + n_rf * n_r + 4) + (n_t + n_r + n_r * n_t + 1 + n_t) + 8
+                states = self.expert_episodes * (n_t + n_r) * w / total
+                expert += 2 * states * (cut + 4 * n_r * n_t + 8 * n_r)
         return int(rollout + envs + expert)
 
     def sizes(self) -> tuple[int, int]:
@@ -1339,7 +1351,8 @@ def _warm_start(
         log(f"warm start: done in {report['seconds']:.0f} s (the model gives no greedy output)")
         return report
     log(
-        f"warm start: agreement with the expert on {report['heldout_states']} held-out states "
+        f"warm start: agreement with the {'teacher' if teacher is not None else 'expert'} on "
+        f"{report['heldout_states']} held-out states "
         f"{report['agreement']:.3f} (exactly its action {report['agreement_exact']:.3f}; a "
         f"random feasible choice {report['agreement_random']:.3f}), "
         f"{report['seconds']:.0f} s"
