@@ -372,6 +372,19 @@ def test_a_teachers_decisions_are_recorded_with_bigmrtas_weights() -> None:
         np.testing.assert_array_equal(matching, forced_matching(matcher, w, robot, int(action)))
 
 
+def test_a_learned_teacher_leaves_the_runs_threads(tmp_path: Path) -> None:
+    # The learned plugins set torch's threads (threads=1 by default); as a teacher they must
+    # not change the run's --threads for the warm start's fit and PPO.
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        config = tiny_config("capam", tmp_path, init_from_expert=True, teacher="capam")
+        assert config.teacher_allocator() is not None
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_the_agreement_with_a_teacher_scores_its_own_actions() -> None:
     # A teacher's states: the agreement is the exact one (no BiG-MRTA-optimal ties), and the
     # random score is the chance that a uniform feasible task is the teacher's action.

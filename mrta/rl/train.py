@@ -302,13 +302,19 @@ class TrainConfig:
             )
 
     def teacher_allocator(self) -> Allocator | None:
-        """The allocator whose decisions the warm start fits (None: BiG-MRTA, the expert)."""
+        """The allocator whose decisions the warm start fits (None: BiG-MRTA, the expert).
+
+        torch's CPU threads are left as they were: a learned teacher's plugin sets its own
+        (the learned plugins' ``threads=1``), which would otherwise hold for the whole run."""
         if self.teacher == "bigmrta" and not self.teacher_options:
             return None
+        threads = torch.get_num_threads()
         try:
             return Allocator(self.teacher, check=False, **self.teacher_options)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"teacher: {exc}") from None
+        finally:
+            torch.set_num_threads(threads)
 
     def learned(self) -> LearnedModel:
         """The registered learned model of ``model`` (ValueError naming what is installed)."""
