@@ -369,3 +369,20 @@ def test_capam_matched_bad_options_are_value_errors(net: CapAMNet) -> None:
     with pytest.raises(ValueError, match="scale-free already"):
         CapAMIncentive(network=v1, units="scenario")
     assert "units='scenario'" in repr(CapAMIncentive(network=net, units="scenario"))
+
+
+def test_capam_matched_plays_the_model_it_was_validated_with() -> None:
+    # capam-matched's default is the shipped `ft` model (the default of sessions 7-10), not
+    # today's `default` (distilled from capam-matched itself); checkpoint= picks any other.
+    from mrta.rl.checkpoint import load_checkpoint, shipped_models
+    from mrta_plugins.capam.incentive import MATCHED_MODEL
+
+    shipped = shipped_models("mrta_plugins.capam")
+    assert {"default", MATCHED_MODEL} <= set(shipped)
+    for checkpoint, name in [(None, MATCHED_MODEL), ("default", "default")]:
+        played = CapAMIncentive(checkpoint).net.state_dict()
+        saved = load_checkpoint(shipped[name]).weights
+        assert all(torch.equal(played[k], saved[k]) for k in saved), (checkpoint, name)
+    policy = CapAMPolicy().net.state_dict()
+    default = load_checkpoint(shipped["default"]).weights
+    assert all(torch.equal(policy[k], default[k]) for k in default)

@@ -28,13 +28,20 @@ from mrta.nn.inputs import TaskCache, check_units, live_inputs
 from mrta_plugins.capam.network import CapAMNet
 from mrta_plugins.capam.policy import capam_network
 
+#: The shipped CapAM model ``capam-matched`` plays by default: the fine-tuned model shipped as
+#: ``default`` in sessions 7-10 (``models/ft.pt``), under which it was validated and tested.
+#: Today's ``default`` was distilled from this allocator (docs/training.md, "Session 11").
+MATCHED_MODEL = "ft"
+
 
 class CapAMIncentive(IncentiveModel[TransportState]):
     """Weights ``p_r(i)``: CapAM's probability of robot r taking task i (0 where infeasible).
 
     Args:
         checkpoint: a checkpoint file, a run folder (its ``model.pt``) or a shipped model's
-            name; None: the shipped ``default`` CapAM model.
+            name; None: the shipped ``ft`` CapAM model (:data:`MATCHED_MODEL`: the shipped
+            ``default`` of sessions 7-10, the one this allocator was validated and tested
+            with; ``"default"`` plays today's shipped CapAM under the matching).
         network: a CapAMNet to use instead of a checkpoint (tests, experiments).
         threads: torch CPU threads (None: leave torch's setting).
         units: ``"paper"`` or ``"scenario"`` (a v0 network only), as
@@ -60,6 +67,8 @@ class CapAMIncentive(IncentiveModel[TransportState]):
         units: str = "paper",
         unmatched: str = "best",
     ) -> None:
+        if checkpoint is None and network is None:
+            checkpoint = MATCHED_MODEL
         self.net = capam_network(checkpoint, network, threads)
         #: The observation version the network reads (its feature widths; docs/env.md).
         self.observation: str = self.net.observation
