@@ -232,7 +232,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     c.add_argument(
         "--init-from-expert",
         action="store_true",
-        help="before PPO, fit the network on BiG-MRTA's decisions (capam) or weights (bigcam)",
+        help="before PPO, fit the network on BiG-MRTA's decisions (capam) or weights (bigcam), "
+        "or on a --teacher's decisions (with --init-from: distil it into a trained model)",
     )
     c.add_argument(
         "--expert-episodes",
