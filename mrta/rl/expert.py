@@ -364,17 +364,14 @@ def agreement(actions: np.ndarray, data: ExpertData) -> dict[str, float]:
     """
     exact = float((actions == data.actions).mean())
     if data.teacher is not None:
-        odds = [
-            (1.0 / m.sum() if action != DEPOT and m[action - 1] else 0.0)
-            if m.any()
-            else float(action == DEPOT)
-            for m, action in zip(
-                (o["action_mask"][1:].astype(bool) for o in data.observations),
-                data.actions,
-                strict=True,
-            )
-        ]
-        return {"agreement": exact, "exact": exact, "random": float(np.mean(odds))}
+        odds = np.zeros(len(data))
+        for k, (obs, action) in enumerate(zip(data.observations, data.actions, strict=True)):
+            feasible = obs["action_mask"][1:].astype(bool)
+            if not feasible.any():  # a random choice has only the depot
+                odds[k] = float(action == DEPOT)
+            elif action != DEPOT and feasible[action - 1]:
+                odds[k] = 1.0 / feasible.sum()
+        return {"agreement": exact, "exact": exact, "random": float(odds.mean())}
     matcher = plugins.create("matcher", "hungarian")
     hit, chance = np.zeros(len(data)), np.zeros(len(data))
     for k in range(len(data)):

@@ -249,7 +249,7 @@ class TrainConfig:
         if self.init_from is not None:
             if not isinstance(self.init_from, str) or not self.init_from:
                 raise ValueError(f"init_from: {self.init_from!r} must be a checkpoint's path")
-            if self.init_from_expert and self.teacher_allocator() is None:
+            if self.init_from_expert and not self.has_teacher:
                 raise ValueError(
                     "init_from: starts from a trained model's weights; init_from_expert "
                     "would fit them again on BiG-MRTA (give one of the two, or a teacher "
@@ -301,12 +301,17 @@ class TrainConfig:
                 "--n-steps, --n-envs, --expert-episodes or the scenario size)"
             )
 
+    @property
+    def has_teacher(self) -> bool:
+        """Whether the warm start plays another allocator than BiG-MRTA, the expert."""
+        return not (self.teacher == "bigmrta" and not self.teacher_options)
+
     def teacher_allocator(self) -> Allocator | None:
         """The allocator whose decisions the warm start fits (None: BiG-MRTA, the expert).
 
         torch's CPU threads are left as they were: a learned teacher's plugin sets its own
         (the learned plugins' ``threads=1``), which would otherwise hold for the whole run."""
-        if self.teacher == "bigmrta" and not self.teacher_options:
+        if not self.has_teacher:
             return None
         threads = torch.get_num_threads()
         try:
@@ -331,7 +336,11 @@ class TrainConfig:
         # The training observation in the buffer (SB3 keeps each key's dtype): float32
         # features, int8 masks (v0: 4 + 5 features and the depot; v1: 5 + 8).
         n_tf, n_rf = feature_sizes(self.observation or "v1")
-        observation = 4 * (n_tf * t + n_rf * r + 4) + (t + r + r * t + 1 + t) + 8
+
+        def observation_bytes(n_t: int, n_r: int) -> int:
+            return 4 * (n_tf * n_t + n_rf * n_r + 4) + (n_t + n_r + n_r * n_t + 1 + n_t) + 8
+
+        observation = observation_bytes(t, r)
         action = 4 * r * t if learned.action == "bigraph" else 4
         step = observation + action + 4 * 6  # reward, return, value, log-prob, advantage, start
         rollout = 2 * min(self.n_steps, self.steps) * step
@@ -346,9 +355,8 @@ class TrainConfig:
             )
             total = sum(w for _, _, w in shares)
             for n_t, n_r, w in shares:
-                cut = 4 * (n_tf * n_t + n_rf * n_r + 4) + (n_t + n_r + n_r * n_t + 1 + n_t) + 8
                 states = self.expert_episodes * (n_t + n_r) * w / total
-                expert += 2 * states * (cut + 4 * n_r * n_t + 8 * n_r)
+                expert += 2 * states * (observation_bytes(n_t, n_r) + 4 * n_r * n_t + 8 * n_r)
         return int(rollout + envs + expert)
 
     def sizes(self) -> tuple[int, int]:
