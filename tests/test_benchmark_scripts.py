@@ -245,3 +245,30 @@ def test_trip_stats_refuses_test_seeds_and_unknown_allocators():
         bench.main(["--seed", "0"])
     with pytest.raises(SystemExit):
         bench.main(["--allocators", "no-such-allocator"])
+
+
+def test_instance_scales_prints_each_file_and_the_paper_row_per_size(tmp_path, capsys):
+    from mrta import generate_scenario
+
+    bench = load("instance_scales")
+    slow = generate_scenario(20, 3, seed=1, speed=0.005, deadline=(20.0, 550.0))
+    slow.save(tmp_path / "slow.json")
+    generate_scenario(20, 3, seed=1).save(tmp_path / "plain.json")
+    assert bench.main([str(tmp_path), "--count", "2"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in lines[2:]}
+    assert set(rows) == {"plain", "slow", "paper's generator (2 seeds)"}  # one size, one row
+    values = {k: [float(c) for c in v.strip("| ").split(" | ")[3:]] for k, v in rows.items()}
+    # half the speed: twice the trip share; deadlines from 20 s: an earlier first deadline
+    assert values["slow"][0] > 1.5 * values["plain"][0]
+    assert values["slow"][2] < values["plain"][2]
+    assert values["plain"][4] == values["slow"][4] == 0.0
+    assert (
+        bench.scales(slow)["mapped_speed"]
+        < bench.scales(generate_scenario(20, 3, seed=1))["mapped_speed"]
+    )
+    with pytest.raises(SystemExit):
+        bench.main([str(tmp_path / "missing")])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SystemExit):
+        bench.main([str(tmp_path / "empty")])

@@ -629,6 +629,30 @@ def test_the_mix_variants_are_the_benchmark_suites() -> None:
     assert (250, 60) in mix.MIX_SIZES and (50, 6) in mix.MIX_SIZES
 
 
+def test_the_tracked_mix_files_load_and_suites_json_is_every_suite() -> None:
+    # training/mixes/*.json are the mixes of the tracked runs (training/README.md): each must
+    # load as `--mix FILE` does; suites.json holds the paper's 8 sizes and each variant suite
+    # with exactly the benchmark's settings, and the paper's generator with deadlines from 20 s.
+    from mrta.rl import mix
+
+    folder = Path(__file__).resolve().parents[1] / "training" / "mixes"
+    files = sorted(folder.glob("*.json"))
+    assert {f.name for f in files} >= {"large.json", "suites.json"}
+    loaded = {f.stem: ScenarioMix.from_dict(json.loads(f.read_text())) for f in files}
+    for name, one in loaded.items():
+        assert one(np.random.default_rng(0)).n_tasks in {e.n_tasks for e in one.entries}, name
+    suites = loaded["suites"].entries
+    assert {(e.n_tasks, e.n_robots) for e in suites if e.name == "paper"} == {
+        (e.n_tasks, e.n_robots) for e in loaded["large"].entries
+    }
+    for entry in suites:
+        if entry.name == "tight-deadline":  # the paper's generator, deadlines from 20 s
+            assert dict(entry.generator) == {"deadline": (20.0, 550.0)}, entry
+        else:
+            assert dict(entry.generator) == mix.VARIANTS[entry.name], entry
+    assert {e.name for e in suites} == set(mix.VARIANTS) | {"tight-deadline"}
+
+
 def test_the_train_command_names_the_options_of_mrta_rl() -> None:
     from mrta.commands import train as command
     from mrta.rl import mix, policies
