@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-pytest.importorskip("torch")
+torch = pytest.importorskip("torch")
 
 from mrta import Allocator, generate_scenario
 from mrta.rl.checkpoint import load_checkpoint, shipped_models
@@ -26,3 +26,17 @@ def test_shipped_bigcam_beats_random_on_its_training_size():
     learned = sum(Allocator("bigcam").run(s).completion_rate for s in scenarios)
     random = sum(Allocator("feasrnd").run(s).completion_rate for s in scenarios)
     assert learned > random
+
+
+@pytest.mark.parametrize(("name", "checkpoint"), [("bigcam", "prior434k"), ("capam", "ft")])
+def test_every_shipped_model_is_a_named_checkpoint(name, checkpoint):
+    """The models a new default replaced stay loadable by name, and differ from the default."""
+    models = shipped_models(f"mrta_plugins.{name}")
+    assert checkpoint in models and models[checkpoint] != models["default"]
+    old, new = load_checkpoint(models[checkpoint]), load_checkpoint(models["default"])
+    assert old.model == new.model == name
+    assert old.weights.keys() == new.weights.keys()
+    assert any(not torch.equal(old.weights[k], new.weights[k]) for k in old.weights)
+    episode = Allocator(name, checkpoint=checkpoint).run(generate_scenario(30, 4, seed=11))
+    check_trace(episode.to_trace())
+    assert episode.policy_calls > 0
