@@ -272,3 +272,27 @@ def test_instance_scales_prints_each_file_and_the_paper_row_per_size(tmp_path, c
     (tmp_path / "empty").mkdir()
     with pytest.raises(SystemExit):
         bench.main([str(tmp_path / "empty")])
+
+
+def test_expert_bonus_spans_capam_to_bigmrta(capsys):
+    pytest.importorskip("torch")
+    bench = load("expert_bonus")
+    from mrta import Allocator, generate_scenario, run_episode
+
+    scenario = generate_scenario(20, 3, seed=10_000)
+    capam = Allocator("capam").run(scenario).completion_rate
+    expert = Allocator("bigmrta").run(scenario).completion_rate
+    # No bonus: CapAM's own decisions; a bonus no log-probability gap reaches: BiG-MRTA's.
+    for bonus, rate in ((0.0, capam), (1e9, expert)):
+        policy = bench.ExpertBonus(bonus)
+        assert run_episode(scenario, policy, seed=0).completion_rate == rate
+    assert policy.expert_actions == policy.decisions > 0
+    assert bench.main(["--bonus", "0", "1e9", "--sizes", "20x3", "--count", "1"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "| bonus, nats | 20x3 | BiG-MRTA's action |"
+    assert lines[2].startswith(f"| 0 | {100 * capam:.1f} |")
+    assert lines[3] == f"| 1e+09 | {100 * expert:.1f} | 1.000 |"
+    with pytest.raises(ValueError, match="bonus"):
+        bench.ExpertBonus(-1.0)
+    with pytest.raises(SystemExit):
+        bench.main(["--sizes", "20x3", "--seed", "0"])
