@@ -296,3 +296,41 @@ def test_expert_bonus_spans_capam_to_bigmrta(capsys):
         bench.ExpertBonus(-1.0)
     with pytest.raises(SystemExit):
         bench.main(["--sizes", "20x3", "--seed", "0"])
+
+
+def test_unit_mappings_reads_robots_at_the_paper_speed(capsys):
+    torch = pytest.importorskip("torch")
+    bench = load("unit_mappings")
+    from mrta import Allocator, CollectiveTransport, generate_scenario
+    from mrta.features import fleet_scales
+    from mrta.nn.inputs import from_state
+
+    scenario = generate_scenario(20, 3, seed=10_000, speed=0.006)
+    state = CollectiveTransport().reset(scenario)
+    (length, time, demand), (v, _) = bench.speed(state), fleet_scales(scenario)
+    assert v * length / time == pytest.approx(bench.PAPER_SPEED)
+    shipped = bench.horizon(state)
+    assert (length, demand) == (shipped[0], shipped[2])
+    # Slow robots: the floor is the speed mapping; the geometric mean lies between the two.
+    assert bench.floor(state)[1] == time < shipped[1]
+    assert time < bench.geometric(state)[1] < shipped[1]
+    # The mapping reaches what the network reads: deadlines are times, positions lengths.
+    plain = from_state(state, units="scenario").task_features[0]
+    with bench.mapped("speed"):
+        faster = from_state(state, units="scenario").task_features[0]
+    assert torch.equal(plain[:, :2], faster[:, :2])
+    assert torch.allclose(faster[:, 2] * shipped[1], plain[:, 2] * time)
+    with bench.mapped("horizon"):
+        shipped_rate = Allocator("capam", units="scenario").run(scenario).completion_rate
+    with pytest.raises(ValueError, match="mapping"), bench.mapped("nope"):
+        pass
+    args = ["--sizes", "20x3", "--count", "1", "--speed", "0.006", "--mappings", "horizon"]
+    assert bench.main(args) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "| allocator | 20x3 |"
+    assert lines[-1] == f"| CapAM, times by horizon | {100 * shipped_rate:.1f} |"
+    bigmrta = Allocator("bigmrta").run(scenario).completion_rate
+    assert lines[2] == f"| BiG-MRTA | {100 * bigmrta:.1f} |"
+    for bad in (["--sizes", "20x3", "--seed", "0"], ["--sizes", "20x3", "--speed", "-1"]):
+        with pytest.raises(SystemExit):
+            bench.main(bad)
