@@ -20,18 +20,13 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mrta import Allocator, Scenario, generate_scenario, run_episode
-from mrta.commands._options import positive_int, size
+from mrta import Allocator, run_episode
+from mrta.commands._options import add_scenario_group_options, scenario_groups
 from mrta.interfaces import DEPOT
-from mrta.scenario import load_scenarios
-
-#: The first scenario seed (the validation seeds of `mrta analyze validate`).
-FIRST_SEED = 10_000
 
 
 class ExpertBonus:
@@ -68,35 +63,14 @@ class ExpertBonus:
         return action
 
 
-def groups(args: argparse.Namespace) -> dict[str, list[Scenario]]:
-    """The scenarios of each table column: a size's generated ones, or a folder's files."""
-    out: dict[str, list[Scenario]] = {}
-    for group in args.sizes or []:
-        out[f"{group.n_tasks}x{group.n_robots}"] = [
-            generate_scenario(group.n_tasks, group.n_robots, seed=args.seed + k)
-            for k in range(args.count)
-        ]
-    for folder in args.files or []:
-        path = Path(folder)
-        out[path.name] = [Scenario.load(path)] if path.is_file() else load_scenarios(path)
-    return out
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--bonus", type=float, nargs="+", default=[0.0, 1.0, 2.0, 4.0])
-    parser.add_argument("--sizes", type=size, nargs="+", metavar="NTxNR")
-    parser.add_argument("--files", nargs="+", metavar="PATH", help="scenario files or folders")
-    parser.add_argument("--count", type=positive_int, default=10)
-    parser.add_argument("--seed", type=int, default=FIRST_SEED)
+    add_scenario_group_options(parser)
     parser.add_argument("--units", choices=("paper", "scenario"), default="paper")
     parser.add_argument("--checkpoint", help="a CapAM checkpoint (default: the shipped one)")
     args = parser.parse_args(argv)
-    if not args.sizes and not args.files:
-        parser.error("give --sizes or --files")
-    if args.sizes and args.seed < 100:
-        parser.error(f"--seed: {args.seed} would play the benchmark's test seeds 0..99")
-    scenarios = groups(args)
+    scenarios = scenario_groups(parser, args)
     names = list(scenarios)
     print("| bonus, nats | " + " | ".join(names) + " | BiG-MRTA's action |")
     print("|--:|" + "--:|" * len(names) + "--:|")

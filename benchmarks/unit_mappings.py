@@ -27,20 +27,19 @@ import argparse
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from pathlib import Path
 from typing import Any
 from unittest import mock
 
 import numpy as np
 
 import mrta.nn.inputs
-from mrta import Allocator, Scenario, generate_scenario
-from mrta.commands._options import positive_int, size
+from mrta import Allocator, Scenario
+from mrta.commands._options import (
+    add_scenario_group_options,
+    positive_float,
+    scenario_groups,
+)
 from mrta.features import fleet_scales, units_v0
-from mrta.scenario import load_scenarios
-
-#: The first scenario seed (the validation seeds of `mrta analyze validate`).
-FIRST_SEED = 10_000
 
 #: The paper's robot speed, km/s.
 PAPER_SPEED = 0.01
@@ -90,21 +89,6 @@ def mapped(name: str) -> Iterator[None]:
         yield
 
 
-def scenario_groups(args: argparse.Namespace) -> dict[str, list[Scenario]]:
-    """Each table column's scenarios: a size's generated ones (at ``--speed``), or a folder's."""
-    speed = {} if args.speed is None else {"speed": args.speed}
-    out = {
-        f"{g.n_tasks}x{g.n_robots}": [
-            generate_scenario(g.n_tasks, g.n_robots, seed=args.seed + k, **speed)
-            for k in range(args.count)
-        ]
-        for g in args.sizes or []
-    }
-    for folder in map(Path, args.files or []):
-        out[folder.name] = [Scenario.load(folder)] if folder.is_file() else load_scenarios(folder)
-    return out
-
-
 def completion(scenarios: Sequence[Scenario], allocator: Allocator) -> float:
     """Mean % completion of ``allocator`` over ``scenarios`` (seed 0)."""
     return 100 * float(np.mean([allocator.run(s).completion_rate for s in scenarios]))
@@ -113,20 +97,14 @@ def completion(scenarios: Sequence[Scenario], allocator: Allocator) -> float:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--mappings", nargs="+", choices=list(MAPPINGS), default=list(MAPPINGS))
-    parser.add_argument("--sizes", type=size, nargs="+", metavar="NTxNR")
-    parser.add_argument("--files", nargs="+", metavar="PATH", help="scenario files or folders")
-    parser.add_argument("--count", type=positive_int, default=10)
-    parser.add_argument("--seed", type=int, default=FIRST_SEED)
-    parser.add_argument("--speed", type=float, help="robot speed of generated scenarios, km/s")
+    add_scenario_group_options(parser)
+    parser.add_argument(
+        "--speed", type=positive_float, help="robot speed of generated scenarios, km/s"
+    )
     parser.add_argument("--checkpoint", help="a v0 CapAM checkpoint (default: the shipped one)")
     args = parser.parse_args(argv)
-    if not args.sizes and not args.files:
-        parser.error("give --sizes or --files")
-    if args.sizes and args.seed < 100:
-        parser.error(f"--seed: {args.seed} would play the benchmark's test seeds 0..99")
-    if args.speed is not None and not (np.isfinite(args.speed) and args.speed > 0):
-        parser.error(f"--speed: {args.speed} must be a number > 0 (km/s)")
-    scenarios = scenario_groups(args)
+    speed = {} if args.speed is None else {"speed": args.speed}
+    scenarios = scenario_groups(parser, args, **speed)
     names = list(scenarios)
     print("| allocator | " + " | ".join(names) + " |")
     print("|---|" + "--:|" * len(names))

@@ -26,7 +26,12 @@ from mrta.bench.benchmark import allocator_labels
 from mrta.bench.results import LEGACY_COLUMNS, read_rows
 from mrta.bench.runner import JobError
 from mrta.cli import main
-from mrta.commands._options import group_plugin_options, typed_plugin_options
+from mrta.commands._options import (
+    add_scenario_group_options,
+    group_plugin_options,
+    scenario_groups,
+    typed_plugin_options,
+)
 from mrta.hookspecs import hookimpl
 from mrta.interfaces import DEPOT, Policy
 
@@ -511,6 +516,38 @@ def test_option_values_are_typed_by_the_plugins_signature():
             typed_plugin_options(raw)
     with pytest.raises(ValueError, match=r"bigmrta\.alpha is given twice"):
         group_plugin_options([("bigmrta", "alpha", "1"), ("bigmrta", "alpha", "2")])
+
+
+def test_scenario_groups_are_validation_sizes_then_files(tmp_path, capsys):
+    import argparse
+
+    from mrta import generate_scenario
+
+    parser = argparse.ArgumentParser()
+    add_scenario_group_options(parser)
+    folder = tmp_path / "imp"
+    folder.mkdir()
+    for seed in (1, 2):
+        generate_scenario(12, 2, seed=seed).save(folder / f"s{seed}.json")
+    single = tmp_path / "one.json"
+    generate_scenario(10, 2, seed=3, speed=0.02).save(single)
+    args = parser.parse_args(
+        ["--sizes", "10x2", "--count", "2", "--files", str(folder), str(single)]
+    )
+    groups = scenario_groups(parser, args, speed=0.006)
+    assert list(groups) == ["10x2", "imp", "one.json"]
+    assert groups["10x2"] == [
+        generate_scenario(10, 2, seed=10_000 + k, speed=0.006) for k in (0, 1)
+    ]
+    assert len(groups["imp"]) == 2 and len(groups["one.json"]) == 1
+    assert groups["one.json"][0] == generate_scenario(10, 2, seed=3, speed=0.02)
+    for argv, match in (
+        (["--count", "2"], "give --sizes or --files"),
+        (["--sizes", "10x2", "--seed", "99"], "test seeds"),
+    ):
+        with pytest.raises(SystemExit):
+            scenario_groups(parser, parser.parse_args(argv))
+        assert match in capsys.readouterr().err
 
 
 def test_a_bad_option_is_refused_before_anything_runs(tmp_path, capsys):

@@ -6,6 +6,9 @@ type), :func:`group_plugin_options` gathers them per plugin as raw text, and
 (``plugins.registry().parse_options``: ``bool`` takes true/false/yes/no/on/off/1/0, numbers
 must be numbers, ``Literal`` values must be among the allowed ones, an unknown option is an
 error), so that ``capam.sample=False`` is the boolean False, not the text ``'False'``.
+
+Scenario groups of the benchmark scripts (``--sizes`` generated on validation seeds, or
+``--files``): :func:`add_scenario_group_options` and :func:`scenario_groups`.
 """
 
 from __future__ import annotations
@@ -13,7 +16,14 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from mrta.scenario import Scenario
+
+#: The first seed of generated validation scenarios (as `mrta analyze validate`'s).
+VALIDATION_SEED = 10_000
 
 
 def positive_int(text: str) -> int:
@@ -269,4 +279,40 @@ def typed_plugin_options(
                 f"{' or '.join(kinds)}; installed: {', '.join(known) or 'none'}"
             )
         out[name] = reg.parse_options(kind, name, values)
+    return out
+
+
+def add_scenario_group_options(parser: argparse.ArgumentParser) -> None:
+    """``--sizes``, ``--files``, ``--count``, ``--seed``: what :func:`scenario_groups` plays."""
+    parser.add_argument("--sizes", type=size, nargs="+", metavar="NTxNR")
+    parser.add_argument("--files", nargs="+", metavar="PATH", help="scenario files or folders")
+    parser.add_argument("--count", type=positive_int, default=10, help="scenarios per size")
+    parser.add_argument(
+        "--seed", type=int, default=VALIDATION_SEED, help="scenario k of a size has seed SEED + k"
+    )
+
+
+def scenario_groups(
+    parser: argparse.ArgumentParser, args: argparse.Namespace, **generator: Any
+) -> dict[str, list[Scenario]]:
+    """Each group's scenarios, by label: a size's generated ones (``NTxNR``, seeds SEED + k,
+    ``generator`` passed to :func:`mrta.generate_scenario`), then a file's or folder's (its name).
+
+    Refuses (``parser.error``) no group at all and seeds that reach the benchmark's test seeds.
+    """
+    from mrta.scenario import Scenario, generate_scenario, load_scenarios
+
+    if not args.sizes and not args.files:
+        parser.error("give --sizes or --files")
+    if args.sizes and args.seed < 100:
+        parser.error(f"--seed: {args.seed} would play the benchmark's test seeds 0..99")
+    out = {
+        f"{g.n_tasks}x{g.n_robots}": [
+            generate_scenario(g.n_tasks, g.n_robots, seed=args.seed + k, **generator)
+            for k in range(args.count)
+        ]
+        for g in args.sizes or []
+    }
+    for path in map(Path, args.files or []):
+        out[path.name] = [Scenario.load(path)] if path.is_file() else load_scenarios(path)
     return out
