@@ -103,8 +103,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--checkpoint", help="a v0 CapAM checkpoint (default: the shipped one)")
     args = parser.parse_args(argv)
-    speed = {} if args.speed is None else {"speed": args.speed}
-    scenarios = scenario_groups(parser, args, **speed)
+    generator = {} if args.speed is None else {"speed": args.speed}
+    scenarios = scenario_groups(parser, args, **generator)
     names = list(scenarios)
     print("| allocator | " + " | ".join(names) + " |")
     print("|---|" + "--:|" * len(names))

@@ -22,9 +22,6 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from mrta.scenario import Scenario
 
-#: The first seed of generated validation scenarios (as `mrta analyze validate`'s).
-VALIDATION_SEED = 10_000
-
 
 def positive_int(text: str) -> int:
     try:
@@ -284,11 +281,13 @@ def typed_plugin_options(
 
 def add_scenario_group_options(parser: argparse.ArgumentParser) -> None:
     """``--sizes``, ``--files``, ``--count``, ``--seed``: what :func:`scenario_groups` plays."""
+    from mrta.analysis.validate import SEED
+
     parser.add_argument("--sizes", type=size, nargs="+", metavar="NTxNR")
     parser.add_argument("--files", nargs="+", metavar="PATH", help="scenario files or folders")
     parser.add_argument("--count", type=positive_int, default=10, help="scenarios per size")
     parser.add_argument(
-        "--seed", type=int, default=VALIDATION_SEED, help="scenario k of a size has seed SEED + k"
+        "--seed", type=int, default=SEED, help="scenario k of a size has seed SEED + k"
     )
 
 
@@ -300,12 +299,15 @@ def scenario_groups(
 
     Refuses (``parser.error``) no group at all and seeds that reach the benchmark's test seeds.
     """
+    from mrta.analysis.validate import TEST_SEEDS
     from mrta.scenario import Scenario, generate_scenario, load_scenarios
 
     if not args.sizes and not args.files:
         parser.error("give --sizes or --files")
-    if args.sizes and args.seed < 100:
-        parser.error(f"--seed: {args.seed} would play the benchmark's test seeds 0..99")
+    if args.sizes and args.seed < TEST_SEEDS:
+        parser.error(
+            f"--seed: {args.seed} would play the benchmark's test seeds 0..{TEST_SEEDS - 1}"
+        )
     out = {
         f"{g.n_tasks}x{g.n_robots}": [
             generate_scenario(g.n_tasks, g.n_robots, seed=args.seed + k, **generator)
