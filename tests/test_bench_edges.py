@@ -529,6 +529,7 @@ def test_scenario_groups_are_validation_sizes_then_files(tmp_path, capsys):
     folder.mkdir()
     for seed in (1, 2):
         generate_scenario(12, 2, seed=seed).save(folder / f"s{seed}.json")
+    (tmp_path / "empty").mkdir()
     single = tmp_path / "one.json"
     generate_scenario(10, 2, seed=3, speed=0.02).save(single)
     args = parser.parse_args(
@@ -544,6 +545,8 @@ def test_scenario_groups_are_validation_sizes_then_files(tmp_path, capsys):
     for argv, match in (
         (["--count", "2"], "give --sizes or --files"),
         (["--sizes", "10x2", "--seed", "99"], "test seeds"),
+        (["--files", str(tmp_path / "nowhere")], "not a folder"),
+        (["--files", str(tmp_path / "empty")], "holds no *.json"),
     ):
         with pytest.raises(SystemExit):
             scenario_groups(parser, parser.parse_args(argv))

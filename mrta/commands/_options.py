@@ -297,7 +297,8 @@ def scenario_groups(
     """Each group's scenarios, by label: a size's generated ones (``NTxNR``, seeds SEED + k,
     ``generator`` passed to :func:`mrta.generate_scenario`), then a file's or folder's (its name).
 
-    Refuses (``parser.error``) no group at all and seeds that reach the benchmark's test seeds.
+    Refuses (``parser.error``) no group at all, seeds that reach the benchmark's test seeds, and
+    a path that is no scenario file or folder of them.
     """
     from mrta.analysis.validate import TEST_SEEDS
     from mrta.scenario import Scenario, generate_scenario, load_scenarios
@@ -316,5 +317,10 @@ def scenario_groups(
         for g in args.sizes or []
     }
     for path in map(Path, args.files or []):
-        out[path.name] = [Scenario.load(path)] if path.is_file() else load_scenarios(path)
+        try:
+            out[path.name] = [Scenario.load(path)] if path.is_file() else load_scenarios(path)
+        except (OSError, ValueError) as exc:
+            parser.error(f"--files: {exc}")
+        if not out[path.name]:
+            parser.error(f"--files: {path} holds no *.json scenario file")
     return out
