@@ -184,3 +184,83 @@ def test_the_difference_table_marks_significant_groups():
     assert (
         result.diff_table().splitlines()[-1] == "| model.pt | 5 | **+1.23** | -0.20 | **+0.52** |"
     )
+
+
+def _no_play(*args, **kwargs):
+    raise AssertionError("an episode was played although the cache holds it")
+
+
+def test_the_cache_replays_nothing_it_holds_and_knows_a_milestone_by_its_bytes(
+    run_folder, tmp_path, monkeypatch
+):
+    import shutil
+
+    from mrta.bench import runner
+
+    paths = v.run_candidates([run_folder])
+    cache = tmp_path / "cache" / "episodes.csv"
+    kwargs = dict(suites=["faults"], sizes=[Size(50, 6)], count=2, workers=1, progress=False)
+    first = v.validate(paths[:2], cache=cache, **kwargs)
+    lines = cache.read_text().splitlines()
+    assert tuple(lines[0].split(",")) == v.CACHE_COLUMNS
+    assert len(lines) == 1 + 3 * 2  # the reference and two candidates, two episodes each
+    assert len(v.EpisodeCache(cache)) == 3 * 2
+
+    copy = tmp_path / "elsewhere.pt"
+    shutil.copyfile(paths[1], copy)
+    with monkeypatch.context() as m:
+        m.setattr(runner, "execute", _no_play)
+        again = v.validate([paths[0], copy], cache=cache, **kwargs)
+    assert [c.completion for c in again.candidates] == [c.completion for c in first.candidates]
+    assert again.reference_completion == first.reference_completion
+    assert [r["completion_rate"] for r in again.rows] == [r["completion_rate"] for r in first.rows]
+
+    # a new milestone is played (two episodes), and only it; its episodes join the cache
+    third = v.validate(paths, cache=cache, **kwargs)
+    assert len(v.EpisodeCache(cache)) == 4 * 2
+    alone = v.validate(paths[2:], **kwargs)
+    assert third.candidates[2].completion == alone.candidates[0].completion
+
+
+def test_the_cache_keeps_scenarios_apart(run_folder, tmp_path, monkeypatch):
+    from mrta.bench import runner
+
+    paths = v.run_candidates([run_folder])[:1]
+    cache = tmp_path / "episodes.csv"
+    kwargs = dict(sizes=[Size(50, 6)], count=1, workers=1, progress=False, cache=cache)
+    v.validate(paths, suites=["faults"], **kwargs)
+    played = []
+    real = runner.execute
+
+    def counting(jobs, **options):
+        played.extend(jobs)
+        return real(jobs, **options)
+
+    monkeypatch.setattr(runner, "execute", counting)
+    v.validate(paths, suites=["paper"], **kwargs)  # another group: nothing cached
+    assert len(played) == 2
+    v.validate(paths, suites=["faults"], seed=v.SEED + 1, **kwargs)  # another seed
+    assert len(played) == 4
+
+
+@pytest.mark.parametrize(
+    "text, problem",
+    [
+        ("size,scenario\n", "is not a validation episode cache"),
+        (",".join(v.CACHE_COLUMNS) + "\na,b\n", "line 2 has 2 fields"),
+        (",".join(v.CACHE_COLUMNS) + "\n" + "x," * 7 + "1.5\n", "line 2: completion_rate"),
+    ],
+)
+def test_a_bad_cache_is_refused_before_playing(run_folder, tmp_path, capsys, text, problem):
+    cache = tmp_path / "episodes.csv"
+    cache.write_text(text)
+    with pytest.raises(ValueError, match=problem):
+        v.EpisodeCache(cache)
+    args = ["analyze", "validate", "--checkpoints", str(run_folder), "--cache", str(cache)]
+    args += ["--out", str(tmp_path / "never"), "--no-progress"]
+    code = main(args)
+    assert code != 0
+    err = capsys.readouterr().err
+    assert str(cache) in err and problem in err
+    assert not (tmp_path / "never").exists()
+    assert cache.read_text() == text  # nothing lost

@@ -210,23 +210,182 @@ def validation_jobs(groups: Sequence[Group], count: int, seed: int) -> list[tupl
     return out
 
 
+#: The columns of an episode cache file (:class:`EpisodeCache`).
+CACHE_COLUMNS = (
+    "allocator",
+    "options",
+    "models",
+    "group",
+    "scenario",
+    "scenario_sha1",
+    "episode_seed",
+    "completion_rate",
+)
+
+
+def file_digest(path: str | os.PathLike[str]) -> str:
+    """``sha256:<hex>`` of a file's bytes."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return f"sha256:{digest.hexdigest()}"
+
+
+def shipped_models_digest() -> str:
+    """One digest of every model shipped in the installed ``mrta_plugins`` packages (their
+    ``models/*.pt``): what an allocator that loads a shipped model reads."""
+    import hashlib
+    import importlib.util
+
+    from mrta.plugins import registry
+    from mrta.rl.checkpoint import shipped_models
+
+    packages = set()
+    for entry in registry().all():
+        module = getattr(entry.factory, "__module__", "") or ""
+        parts = module.split(".")
+        if len(parts) >= 2 and parts[0] == "mrta_plugins":
+            packages.add(".".join(parts[:2]))
+    digest = hashlib.sha256()
+    for package in sorted(packages):
+        if importlib.util.find_spec(package) is None:
+            continue
+        for name, path in sorted(shipped_models(package).items()):
+            digest.update(f"{package}/{name}={file_digest(path)};".encode())
+    return f"sha256:{digest.hexdigest()}"
+
+
+class EpisodeCache:
+    """Validation episodes already played, kept in a CSV file and read back instead of played.
+
+    An episode's identity is the allocator, its options (a ``checkpoint`` file by the
+    sha256 of its bytes, so a copied or moved milestone is the same candidate; an allocator
+    given no checkpoint file by the digest of every shipped model, since it may load one), the
+    group, the scenario's name and the sha1 of its JSON data, and the episode seed. Rows are
+    appended as episodes end, so an interrupted validation keeps what it played. The cache
+    does not know about code: start a new file after changing an allocator or the simulator.
+
+    Raises ValueError naming the file and the line if it is not such a cache.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        import csv
+
+        self.path = Path(path)
+        self.rows: dict[tuple[str, ...], float] = {}
+        if self.path.is_dir():
+            raise ValueError(f"cache: {self.path} is a folder, not a CSV file")
+        if not self.path.exists() or self.path.stat().st_size == 0:
+            return
+        with open(self.path, newline="") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            if header is None or tuple(header) != CACHE_COLUMNS:
+                raise ValueError(
+                    f"cache: {self.path} is not a validation episode cache (its header "
+                    f"must be {','.join(CACHE_COLUMNS)})"
+                )
+            for line, row in enumerate(reader, start=2):
+                if not row:
+                    continue
+                if len(row) != len(CACHE_COLUMNS):
+                    raise ValueError(
+                        f"cache: {self.path} line {line} has {len(row)} fields, not "
+                        f"{len(CACHE_COLUMNS)}"
+                    )
+                try:
+                    value = float(row[-1])
+                except ValueError:
+                    value = float("nan")
+                if not 0.0 <= value <= 1.0:
+                    raise ValueError(
+                        f"cache: {self.path} line {line}: completion_rate {row[-1]!r} is not "
+                        "a fraction in [0, 1]"
+                    )
+                self.rows[tuple(row[:-1])] = value
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def get(self, key: tuple[str, ...]) -> float | None:
+        """The cached completion of an episode, or None."""
+        return self.rows.get(key)
+
+    def add(self, key: tuple[str, ...], completion: float) -> None:
+        """Record an episode (appended to the file at once)."""
+        import csv
+
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.path, "a", newline="") as f:
+            writer = csv.writer(f, lineterminator="\n")
+            if new:
+                writer.writerow(CACHE_COLUMNS)
+            writer.writerow([*key, repr(float(completion))])
+        self.rows[key] = float(completion)
+
+
+def _scenario_digest(data: dict[str, Any]) -> str:
+    import hashlib
+    import json
+
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha1(text.encode(), usedforsecurity=False).hexdigest()
+
+
 def _play(
     allocator: str,
     options: dict[str, Any],
     scenarios: Sequence[tuple[Group, Any]],
     workers: int | None,
     bar: Any,
+    cache: EpisodeCache | None = None,
 ) -> dict[tuple[str, str], float]:
-    """Completion of ``allocator`` on each scenario, by (group label, scenario name)."""
+    """Completion of ``allocator`` on each scenario, by (group label, scenario name); the
+    episodes ``cache`` holds are read from it, the others played and added to it."""
     from mrta.bench.runner import Job, execute, options_json
 
     text = options_json(options)
     jobs = [Job(g.label, name, data, allocator, text, ep) for g, (name, data, ep) in scenarios]
     out: dict[tuple[str, str], float] = {}
-    with execute(jobs, workers=workers) as execution:
-        for row in execution:
-            out[(row["size"], row["scenario"])] = float(row["completion_rate"])
-            bar.update(1)
+    keys: dict[tuple[str, str], tuple[str, ...]] = {}
+    if cache is not None:
+        checkpoint = options.get("checkpoint")
+        if checkpoint is not None and Path(checkpoint).is_file():
+            keyed = options_json({**options, "checkpoint": file_digest(checkpoint)})
+            models = ""
+        else:
+            keyed, models = text, shipped_models_digest()
+        todo = []
+        for job in jobs:
+            key = (
+                allocator,
+                keyed,
+                models,
+                job.size,
+                job.scenario_name,
+                _scenario_digest(job.scenario),
+                str(job.seed),
+            )
+            cached = cache.get(key)
+            if cached is None:
+                keys[(job.size, job.scenario_name)] = key
+                todo.append(job)
+            else:
+                out[(job.size, job.scenario_name)] = cached
+                bar.update(1)
+        jobs = todo
+    if jobs:
+        with execute(jobs, workers=workers) as execution:
+            for row in execution:
+                name = (row["size"], row["scenario"])
+                out[name] = float(row["completion_rate"])
+                if cache is not None:
+                    cache.add(keys[name], out[name])
+                bar.update(1)
     return out
 
 
@@ -241,6 +400,7 @@ def validate(
     reference: str = "bigmrta",
     workers: int | None = None,
     progress: bool = True,
+    cache: str | os.PathLike[str] | None = None,
 ) -> Validation:
     """Play every checkpoint and ``reference`` on the validation scenarios; their scores.
 
@@ -254,6 +414,9 @@ def validate(
         reference: the allocator each candidate is paired against.
         workers: parallel episodes (default: every core).
         progress: show a progress report (stderr).
+        cache: a CSV file of episodes already played (:class:`EpisodeCache`): those it holds
+            are read instead of played, the others are played and appended to it (created if
+            missing). Validating a run's next milestone then plays only the new candidate.
     """
     from mrta.analysis.sinkhorn import checkpoint_model, checkpoint_steps
     from mrta.progress import progress as progress_report
@@ -268,6 +431,7 @@ def validate(
     if model is None:
         model = checkpoint_model(paths[0])
     groups = groups_of(suites, sizes)
+    episodes = EpisodeCache(cache) if cache is not None else None
     scenarios = validation_jobs(groups, count, seed)
     labels = [g.label for g in groups]
     bar: Any = progress_report(
@@ -278,7 +442,7 @@ def validate(
     )
     rows: list[dict[str, Any]] = []
     try:
-        ref = _play(reference, {}, scenarios, workers, bar)
+        ref = _play(reference, {}, scenarios, workers, bar, episodes)
         keys = [(g.label, name) for g, (name, _, _) in scenarios]
         ref_values = np.array([ref[k] for k in keys])
         rows += [
@@ -291,7 +455,7 @@ def validate(
         reference_completion["all"] = float(ref_values.mean())
         candidates = []
         for path in paths:
-            got = _play(model, {"checkpoint": str(path)}, scenarios, workers, bar)
+            got = _play(model, {"checkpoint": str(path)}, scenarios, workers, bar, episodes)
             values = np.array([got[k] for k in keys])
             steps = checkpoint_steps(path)
             rows += [

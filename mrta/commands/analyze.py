@@ -157,6 +157,16 @@ def add_validate_parser(inner: argparse._SubParsersAction) -> None:
         help="write the best candidate's model alone (no optimizer state) to FILE, e.g. "
         "plugins/capam/models/default.pt",
     )
+    v.add_argument(
+        "--cache",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="a CSV file of episodes already played (the same allocator, checkpoint contents, "
+        "scenario and episode seed): read instead of played; new episodes are appended "
+        "(created if missing), so validating a run's next milestone plays only the new "
+        "candidate and an interrupted validation keeps what it played",
+    )
     v.add_argument("--no-progress", action="store_true")
     v.set_defaults(func=run_validate)
 
@@ -173,6 +183,9 @@ def run_validate(args: argparse.Namespace) -> int:
     check_writable_dir(args.out)
     if args.ship is not None:
         check_writable(args.ship)
+    if args.cache is not None:
+        check_writable(args.cache)
+        validate.EpisodeCache(args.cache)  # a bad file is refused before anything is played
     result = validate.validate(
         candidates,
         model=args.model,
@@ -183,6 +196,7 @@ def run_validate(args: argparse.Namespace) -> int:
         reference=args.reference,
         workers=args.workers,
         progress=not args.no_progress,
+        cache=args.cache,
     )
     columns = ["allocator", "checkpoint", "steps", "group", "scenario", "completion_rate"]
 
