@@ -84,6 +84,11 @@ class Entry:
         origin = f"{self.package} {self.version}".strip() or self.plugin
         return f"{self.kind} {self.name!r} ({origin})"
 
+    def option_names(self) -> frozenset[str] | None:
+        """The keyword options its factory takes; None when it takes any (``**kwargs``)."""
+        params = _parameters(self.factory)
+        return None if params is None else frozenset(params)
+
     def provenance(self) -> dict[str, str]:
         """``{"kind", "name", "plugin", "package", "version"}``: what traces and rows record."""
         return {

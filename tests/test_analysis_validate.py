@@ -264,3 +264,29 @@ def test_a_bad_cache_is_refused_before_playing(run_folder, tmp_path, capsys, tex
     assert str(cache) in err and problem in err
     assert not (tmp_path / "never").exists()
     assert cache.read_text() == text  # nothing lost
+
+
+def test_a_new_shipped_model_voids_only_the_episodes_that_may_read_it(
+    run_folder, tmp_path, monkeypatch
+):
+    from mrta.bench import runner
+
+    paths = v.run_candidates([run_folder])[:1]
+    cache = tmp_path / "episodes.csv"
+    kwargs = dict(suites=["faults"], sizes=[Size(50, 6)], count=1, workers=1, progress=False)
+    v.validate(paths, cache=cache, **kwargs)
+    v.validate(paths, reference="capam", cache=cache, **kwargs)  # the shipped CapAM
+    assert not v.may_load_a_shipped_model("bigmrta") and v.may_load_a_shipped_model("capam")
+    played = []
+    real = runner.execute
+
+    def counting(jobs, **options):
+        played.extend(job.allocator for job in jobs)
+        return real(jobs, **options)
+
+    monkeypatch.setattr(runner, "execute", counting)
+    monkeypatch.setattr(v, "shipped_models_digest", lambda: "sha256:another-model")
+    v.validate(paths, cache=cache, **kwargs)  # BiG-MRTA and a checkpoint file: still known
+    assert played == []
+    v.validate(paths, reference="capam", cache=cache, **kwargs)  # may read the new model
+    assert played == ["capam"]

@@ -258,13 +258,31 @@ def shipped_models_digest() -> str:
     return f"sha256:{digest.hexdigest()}"
 
 
+def may_load_a_shipped_model(allocator: str) -> bool:
+    """Whether the registered ``allocator`` may read a shipped model when given no checkpoint
+    file: its factory takes a ``checkpoint`` or ``base`` option (a planner over a base), or
+    any option (``**kwargs``); an allocator not found counts as one that may."""
+    from mrta.plugins import registry
+
+    entries = [e for e in registry().all() if e.name == allocator]
+    if not entries:
+        return True
+    for entry in entries:
+        names = entry.option_names()
+        if names is None or "checkpoint" in names or "base" in names:
+            return True
+    return False
+
+
 class EpisodeCache:
     """Validation episodes already played, kept in a CSV file and read back instead of played.
 
     An episode's identity is the allocator, its options (a ``checkpoint`` file by the
     sha256 of its bytes, so a copied or moved milestone is the same candidate; an allocator
     given no checkpoint file by the digest of every shipped model, since it may load one), the
-    group, the scenario's name and the sha1 of its JSON data, and the episode seed. Rows are
+    group, the scenario's name and the sha1 of its JSON data, and the episode seed. An
+    allocator that cannot load a model (:func:`may_load_a_shipped_model`: BiG-MRTA, Feas-Rnd)
+    has no model digest, so its episodes stay valid when a new model is shipped. Rows are
     appended as episodes end, so an interrupted validation keeps what it played. The cache
     does not know about code: start a new file after changing an allocator or the simulator.
 
@@ -358,7 +376,8 @@ def _play(
             keyed = options_json({**options, "checkpoint": file_digest(checkpoint)})
             models = ""
         else:
-            keyed, models = text, shipped_models_digest()
+            keyed = text
+            models = shipped_models_digest() if may_load_a_shipped_model(allocator) else ""
         todo = []
         for job in jobs:
             key = (
