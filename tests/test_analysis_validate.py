@@ -248,7 +248,10 @@ def test_the_cache_keeps_scenarios_apart(run_folder, tmp_path, monkeypatch):
     [
         ("size,scenario\n", "is not a validation episode cache"),
         (",".join(v.CACHE_COLUMNS) + "\na,b\n", "line 2 has 2 fields"),
-        (",".join(v.CACHE_COLUMNS) + "\n" + "x," * 7 + "1.5\n", "line 2: completion_rate"),
+        (
+            ",".join(v.CACHE_COLUMNS) + "\n" + "x," * (len(v.CACHE_COLUMNS) - 1) + "1.5\n",
+            "line 2: completion_rate",
+        ),
     ],
 )
 def test_a_bad_cache_is_refused_before_playing(run_folder, tmp_path, capsys, text, problem):
@@ -290,3 +293,13 @@ def test_a_new_shipped_model_voids_only_the_episodes_that_may_read_it(
     assert played == []
     v.validate(paths, reference="capam", cache=cache, **kwargs)  # may read the new model
     assert played == ["capam"]
+    monkeypatch.setattr(v, "cpu_class", lambda: "x86_64/ANOTHER")
+    v.validate(paths, cache=cache, **kwargs)  # another CPU may break ties the other way
+    assert played == ["capam", "bigmrta", "capam"]
+
+
+def test_the_cpu_class_names_the_machine_and_its_kernels():
+    import platform
+
+    machine, level = v.cpu_class().split("/")
+    assert machine == platform.machine() and level

@@ -28,7 +28,9 @@ def test_shipped_bigcam_beats_random_on_its_training_size():
     assert learned > random
 
 
-@pytest.mark.parametrize(("name", "checkpoint"), [("bigcam", "prior434k"), ("capam", "ft")])
+@pytest.mark.parametrize(
+    ("name", "checkpoint"), [("bigcam", "prior1m"), ("bigcam", "prior434k"), ("capam", "ft")]
+)
 def test_every_shipped_model_is_a_named_checkpoint(name, checkpoint):
     """The models a new default replaced stay loadable by name, and differ from the default."""
     models = shipped_models(f"mrta_plugins.{name}")

@@ -219,8 +219,26 @@ CACHE_COLUMNS = (
     "scenario",
     "scenario_sha1",
     "episode_seed",
+    "cpu",
     "completion_rate",
 )
+
+
+def cpu_class() -> str:
+    """The CPU's kernel class, e.g. ``x86_64/AVX512_SKX``: numpy's and torch's kernels differ
+    by it (AVX-512 or AVX2 code paths), and the last bits of a float can break a tie between
+    two robots the other way (CONTRIBUTING.md, "The digests depend on the CPU")."""
+    import platform
+
+    try:
+        from numpy._core._multiarray_umath import (  # type: ignore[import-not-found]
+            __cpu_features__ as features,
+        )
+    except ImportError:  # pragma: no cover - numpy's private module moved
+        features = {}
+    levels = ("AVX512_SKX", "AVX512F", "AVX2", "AVX", "SSE42", "SVE", "ASIMD", "NEON")
+    level = next((name for name in levels if features.get(name)), "")
+    return f"{platform.machine()}/{level}"
 
 
 def file_digest(path: str | os.PathLike[str]) -> str:
@@ -280,7 +298,8 @@ class EpisodeCache:
     An episode's identity is the allocator, its options (a ``checkpoint`` file by the
     sha256 of its bytes, so a copied or moved milestone is the same candidate; an allocator
     given no checkpoint file by the digest of every shipped model, since it may load one), the
-    group, the scenario's name and the sha1 of its JSON data, and the episode seed. An
+    group, the scenario's name and the sha1 of its JSON data, the episode seed and the CPU's
+    kernel class (:func:`cpu_class`: another CPU may break a tie the other way). An
     allocator that cannot load a model (:func:`may_load_a_shipped_model`: BiG-MRTA, Feas-Rnd)
     has no model digest, so its episodes stay valid when a new model is shipped. Rows are
     appended as episodes end, so an interrupted validation keeps what it played. The cache
@@ -379,6 +398,7 @@ def _play(
             keyed = text
             models = shipped_models_digest() if may_load_a_shipped_model(allocator) else ""
         todo = []
+        cpu = cpu_class()
         for job in jobs:
             key = (
                 allocator,
@@ -388,6 +408,7 @@ def _play(
                 job.scenario_name,
                 _scenario_digest(job.scenario),
                 str(job.seed),
+                cpu,
             )
             cached = cache.get(key)
             if cached is None:
