@@ -245,11 +245,8 @@ def file_digest(path: str | os.PathLike[str]) -> str:
     """``sha256:<hex>`` of a file's bytes."""
     import hashlib
 
-    digest = hashlib.sha256()
     with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return f"sha256:{digest.hexdigest()}"
+        return f"sha256:{hashlib.file_digest(f, 'sha256').hexdigest()}"
 
 
 def shipped_models_digest() -> str:
@@ -440,7 +437,7 @@ def validate(
     reference: str = "bigmrta",
     workers: int | None = None,
     progress: bool = True,
-    cache: str | os.PathLike[str] | None = None,
+    cache: str | os.PathLike[str] | EpisodeCache | None = None,
 ) -> Validation:
     """Play every checkpoint and ``reference`` on the validation scenarios; their scores.
 
@@ -454,7 +451,7 @@ def validate(
         reference: the allocator each candidate is paired against.
         workers: parallel episodes (default: every core).
         progress: show a progress report (stderr).
-        cache: a CSV file of episodes already played (:class:`EpisodeCache`): those it holds
+        cache: a CSV file of episodes already played (or its :class:`EpisodeCache`): those it holds
             are read instead of played, the others are played and appended to it (created if
             missing). Validating a run's next milestone then plays only the new candidate.
     """
@@ -471,7 +468,7 @@ def validate(
     if model is None:
         model = checkpoint_model(paths[0])
     groups = groups_of(suites, sizes)
-    episodes = EpisodeCache(cache) if cache is not None else None
+    episodes = cache if cache is None or isinstance(cache, EpisodeCache) else EpisodeCache(cache)
     scenarios = validation_jobs(groups, count, seed)
     labels = [g.label for g in groups]
     bar: Any = progress_report(

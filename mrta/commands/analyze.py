@@ -183,9 +183,10 @@ def run_validate(args: argparse.Namespace) -> int:
     check_writable_dir(args.out)
     if args.ship is not None:
         check_writable(args.ship)
+    cache = None
     if args.cache is not None:
         check_writable(args.cache)
-        validate.EpisodeCache(args.cache)  # a bad file is refused before anything is played
+        cache = validate.EpisodeCache(args.cache)  # a bad file is refused before any episode
     result = validate.validate(
         candidates,
         model=args.model,
@@ -196,7 +197,7 @@ def run_validate(args: argparse.Namespace) -> int:
         reference=args.reference,
         workers=args.workers,
         progress=not args.no_progress,
-        cache=args.cache,
+        cache=cache,
     )
     columns = ["allocator", "checkpoint", "steps", "group", "scenario", "completion_rate"]
 
