@@ -334,3 +334,40 @@ def test_unit_mappings_reads_robots_at_the_paper_speed(capsys):
     for bad in (["--sizes", "20x3", "--seed", "0"], ["--sizes", "20x3", "--speed", "-1"]):
         with pytest.raises(SystemExit):
             bench.main(bad)
+
+
+def test_validation_pair_compares_two_checkpoints_on_the_scenarios_all_three_played(
+    tmp_path, capsys
+):
+    bench = load("validation_pair")
+    path = _validation_csv(
+        tmp_path / "v.csv",
+        [
+            ("bigmrta", "", "", "paper/50x6", 0.70),
+            ("bigmrta", "", "", "dynamic/50x6", 0.50),
+            ("bigcam", "run/step-100.pt", "100", "paper/50x6", 0.75),
+            ("bigcam", "run/step-100.pt", "100", "dynamic/50x6", 0.60),
+            ("bigcam", "run/step-200.pt", "200", "paper/50x6", 0.74),
+            ("bigcam", "run/step-200.pt", "200", "dynamic/50x6", 0.63),
+            ("bigcam", "run/step-200.pt", "200", "faults/50x6", 0.99),  # old lacks it: unused
+        ],
+    )
+    ref, candidates = bench.read(path, "bigmrta")
+    _, new = bench.pick(candidates, "200")
+    _, old = bench.pick(candidates, "step-100")
+    body = bench.rows(ref, old, new)
+    assert [row[0] for row in body] == [
+        "paper/50x6",
+        "dynamic/50x6",
+        "**paper**",
+        "**suites**",
+        "**all**",
+    ]
+    assert body[0][1:6] == ["3", "71.00", "76.00", "75.00", "+4.00"]
+    assert body[1][7] == "+3.00" and body[-1][1] == "6" and body[-1][7] == "+1.00"
+    assert bench.main([str(path), "--candidate", "200", "--against", "100"]) == 0
+    assert "| **all** | 6 |" in capsys.readouterr().out
+    assert bench.main([str(path), "--candidate", "step", "--against", "100"]) == 2
+    assert "2 checkpoints match 'step'" in capsys.readouterr().err
+    assert bench.main([str(path), "--candidate", "200", "--against", "200"]) == 2
+    assert "both name run/step-200.pt" in capsys.readouterr().err
