@@ -66,6 +66,13 @@ def pick(candidates: dict[str, tuple[int, Episodes]], name: str) -> tuple[str, E
     return found[0]
 
 
+def _group_order(group: str) -> tuple[bool, str, tuple[int, ...], str]:
+    """The paper's groups first, then by suite and size (``50x6`` before ``100x12``)."""
+    suite, _, size = group.rpartition("/")
+    numbers = tuple(int(n) for n in size.split("x") if n.isdigit())
+    return (suite != "paper", suite, numbers, size)
+
+
 def _cell(values: np.ndarray) -> str:
     return f"{100 * values.mean():.2f}"
 
@@ -75,7 +82,7 @@ def rows(ref: Episodes, old: Episodes, new: Episodes) -> list[list[str]]:
     keys = sorted(set(ref) & set(old) & set(new))
     if not keys:
         raise ValueError("the two checkpoints and the reference share no scenario")
-    groups = sorted({g for g, _ in keys}, key=lambda g: (not g.startswith("paper/"), g))
+    groups = sorted({g for g, _ in keys}, key=_group_order)
     selections = [(g, [k for k in keys if k[0] == g]) for g in groups]
     paper = [k for k in keys if k[0].startswith("paper/")]
     suites = [k for k in keys if not k[0].startswith("paper/")]

@@ -352,6 +352,11 @@ def test_validation_pair_compares_two_checkpoints_on_the_scenarios_all_three_pla
             ("bigcam", "run/step-200.pt", "200", "faults/50x6", 0.99),  # old lacks it: unused
         ],
     )
+    assert sorted(["dynamic/100x12", "paper/100x12", "dynamic/50x6"], key=bench._group_order) == [
+        "paper/100x12",
+        "dynamic/50x6",
+        "dynamic/100x12",
+    ]
     ref, candidates = bench.read(path, "bigmrta")
     _, new = bench.pick(candidates, "200")
     _, old = bench.pick(candidates, "step-100")
