@@ -17,13 +17,13 @@ match). Only scenarios that all three played are used.
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from mrta.analysis.validate import read_episodes
 from mrta.bench.stats import paired_tests
 
 Episodes = dict[tuple[str, str], float]  # (group, scenario) -> completion fraction
@@ -31,12 +31,7 @@ Episodes = dict[tuple[str, str], float]  # (group, scenario) -> completion fract
 
 def read(path: Path, reference: str) -> tuple[Episodes, dict[str, tuple[int, Episodes]]]:
     """(the reference's episodes, {checkpoint path: (steps, its episodes)}) of one file."""
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    missing = {"allocator", "checkpoint", "steps", "group", "scenario", "completion_rate"}
-    missing -= set(rows[0]) if rows else set()
-    if not rows or missing:
-        raise ValueError(f"{path}: not a validation.csv (missing {sorted(missing)})")
+    rows = read_episodes(path)
     ref: Episodes = {}
     candidates: dict[str, tuple[int, Episodes]] = {}
     for r in rows:

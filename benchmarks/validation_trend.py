@@ -19,7 +19,6 @@ has).
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -28,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from mrta.analysis.validate import read_episodes
 from mrta.bench.stats import paired_tests
 
 
@@ -50,12 +50,7 @@ def read_runs(
     in completion fraction; the reference is paired within each file."""
     runs: dict[int, tuple[str, dict[tuple[str, str], float]]] = {}
     for path in paths:
-        with open(path, newline="") as f:
-            rows = list(csv.DictReader(f))
-        missing = {"allocator", "checkpoint", "steps", "group", "scenario", "completion_rate"}
-        missing -= set(rows[0]) if rows else set()
-        if not rows or missing:
-            raise ValueError(f"{path}: not a validation.csv (missing {sorted(missing)})")
+        rows = read_episodes(path)
         ref = {
             (r["group"], r["scenario"]): float(r["completion_rate"])
             for r in rows

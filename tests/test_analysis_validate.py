@@ -303,3 +303,28 @@ def test_the_cpu_class_names_the_machine_and_its_kernels():
 
     machine, level = v.cpu_class().split("/")
     assert machine == platform.machine() and level
+
+
+def test_read_episodes_reads_a_validation_csv_and_names_the_columns_a_file_lacks(tmp_path):
+    good = tmp_path / "validation.csv"
+    good.write_text(",".join(v.EPISODE_COLUMNS) + "\nbigmrta,,,paper/50x6,s0,0.7\n")
+    assert v.read_episodes(good) == [
+        {
+            "allocator": "bigmrta",
+            "checkpoint": "",
+            "steps": "",
+            "group": "paper/50x6",
+            "scenario": "s0",
+            "completion_rate": "0.7",
+        }
+    ]
+    bad = tmp_path / "other.csv"
+    bad.write_text("allocator,group,scenario\nbigmrta,paper/50x6,s0\n")
+    with pytest.raises(
+        ValueError, match=r"other.csv: not a validation.csv \(missing \['checkpoint'"
+    ):
+        v.read_episodes(bad)
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    with pytest.raises(ValueError, match=r"empty\.csv: not a validation\.csv"):
+        v.read_episodes(empty)

@@ -210,6 +210,26 @@ def validation_jobs(groups: Sequence[Group], count: int, seed: int) -> list[tupl
     return out
 
 
+#: The columns of a validation's episode file (``validation.csv`` of ``mrta analyze validate``):
+#: a candidate's checkpoint path and training steps, empty for the reference.
+EPISODE_COLUMNS = ("allocator", "checkpoint", "steps", "group", "scenario", "completion_rate")
+
+
+def read_episodes(path: str | os.PathLike[str]) -> list[dict[str, str]]:
+    """The episodes of a ``validation.csv``, one dict per row (values as written).
+
+    Raises ValueError naming the file and the columns it lacks if it is not such a file.
+    """
+    import csv
+
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    missing = set(EPISODE_COLUMNS) - (set(rows[0]) if rows else set())
+    if not rows or missing:
+        raise ValueError(f"{path}: not a validation.csv (missing {sorted(missing)})")
+    return rows
+
+
 #: The columns of an episode cache file (:class:`EpisodeCache`).
 CACHE_COLUMNS = (
     "allocator",

@@ -199,10 +199,9 @@ def run_validate(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         cache=cache,
     )
-    columns = ["allocator", "checkpoint", "steps", "group", "scenario", "completion_rate"]
 
     def write_rows(f: Any) -> None:
-        writer = csv.DictWriter(f, fieldnames=columns, lineterminator="\n")
+        writer = csv.DictWriter(f, fieldnames=validate.EPISODE_COLUMNS, lineterminator="\n")
         writer.writeheader()
         writer.writerows(result.rows)
 
