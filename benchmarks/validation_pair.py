@@ -81,9 +81,9 @@ def rows(ref: Episodes, old: Episodes, new: Episodes) -> list[list[str]]:
     selections = [(g, [k for k in keys if k[0] == g]) for g in groups]
     paper = [k for k in keys if k[0].startswith("paper/")]
     suites = [k for k in keys if not k[0].startswith("paper/")]
-    for label, chosen in (("**paper**", paper), ("**suites**", suites), ("**all**", keys)):
-        if label == "**all**" or (chosen and len(chosen) < len(keys)):  # both kinds
-            selections.append((label, chosen))
+    if paper and suites:  # the two kinds apart only where the file holds both
+        selections += [("**paper**", paper), ("**suites**", suites)]
+    selections.append(("**all**", keys))
     out = []
     for label, chosen in selections:
         r = np.array([ref[k] for k in chosen])
