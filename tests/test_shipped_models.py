@@ -30,7 +30,13 @@ def test_shipped_bigcam_beats_random_on_its_training_size():
 
 @pytest.mark.parametrize(
     ("name", "checkpoint"),
-    [("bigcam", "prior2400k"), ("bigcam", "prior1m"), ("bigcam", "prior434k"), ("capam", "ft")],
+    [
+        ("bigcam", "prior2400k"),
+        ("bigcam", "prior1m"),
+        ("bigcam", "prior434k"),
+        ("capam", "distil"),
+        ("capam", "ft"),
+    ],
 )
 def test_every_shipped_model_is_a_named_checkpoint(name, checkpoint):
     """The models a new default replaced stay loadable by name, and differ from the default."""

@@ -30,7 +30,8 @@ from mrta_plugins.capam.policy import capam_network
 
 #: The shipped CapAM model ``capam-matched`` plays by default: the fine-tuned model shipped as
 #: ``default`` in sessions 7-10 (``models/ft.pt``), under which it was validated and tested.
-#: Today's ``default`` was distilled from this allocator (docs/training.md, "Session 11").
+#: Today's ``default`` descends from this allocator: distilled from it (docs/training.md,
+#: "Session 11"), then trained by PPO ("Session 23").
 MATCHED_MODEL = "ft"
 
 
