@@ -32,7 +32,7 @@ from unittest import mock
 
 import numpy as np
 
-import mrta.nn.inputs
+import mrta.features
 from mrta import Allocator, Scenario
 from mrta.commands._options import (
     add_scenario_group_options,
@@ -85,7 +85,7 @@ def mapped(name: str) -> Iterator[None]:
     """Within the block, ``units="scenario"`` uses the mapping ``name``."""
     if name not in MAPPINGS:
         raise ValueError(f"mapping: {name!r} must be one of {', '.join(MAPPINGS)}")
-    with mock.patch.object(mrta.nn.inputs, "units_v0", MAPPINGS[name]):
+    with mock.patch.object(mrta.features, "units_v0", MAPPINGS[name]):
         yield
 
 

@@ -142,6 +142,20 @@ def units_v0(state: Any) -> tuple[float, float, float]:
     return length, TIME_SCALE / horizon(state), PAPER_CAPACITY / capacity
 
 
+def map_units_v0(state: Any, task: np.ndarray, robot: np.ndarray) -> tuple[float, float]:
+    """Scale v0 task and robot features (:func:`task_features`, :func:`robot_features`, in
+    place) by :func:`units_v0`; returns (length, time) factors for the depot and the clock.
+    What ``units="scenario"`` reads, at play (:func:`mrta.nn.inputs.from_state`) and in
+    training (``mrta train --units scenario``)."""
+    length, scale, demand = units_v0(state)
+    task[:, 0:2] *= length
+    task[:, 2] *= scale
+    task[:, 3] *= demand
+    robot[:, 0:2] *= length
+    robot[:, 4] *= scale
+    return length, scale
+
+
 def scales_v1(state: Any) -> tuple[float, float, float]:
     """(H s, v km/s, C units): :func:`horizon` and :func:`fleet_scales` of a state."""
     return (horizon(state), *fleet_scales(state.scenario))

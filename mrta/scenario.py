@@ -500,6 +500,8 @@ def generate_scenario(
     release_window: tuple[float, float] = (0.0, 300.0),
     failure_fraction: float = 0.0,
     failure_window: tuple[float, float] = (50.0, 400.0),
+    clusters: int = 0,
+    cluster_spread: float = 0.05,
     problem: str = DEFAULT_PROBLEM,
 ) -> Scenario:
     """Draw one scenario of the paper's distribution (docs/problem.md, section 1.1), fully seeded.
@@ -520,6 +522,12 @@ def generate_scenario(
             ``release_window`` (s); the others at 0.
         failure_fraction: the fraction (0..1) of robots that fail (each with this
             probability), at a time uniform in (low, high] of ``failure_window`` (s).
+        clusters: 0 (default): task locations uniform in the square, the paper's; K >= 1:
+            K cluster centres uniform in the square, and each task at a centre drawn
+            uniformly, offset by a normal draw of standard deviation ``cluster_spread`` (km)
+            per axis and clipped to the square (clustered clients, as in Solomon's and
+            Gehring and Homberger's C instances). Demand and deadlines stay the plain ones.
+        cluster_spread: the standard deviation of a task's offset from its centre, km.
         problem: the Problem the scenario names (default ``collective-transport``).
 
     The depot and the tasks are drawn first, exactly as for the plain scenario of the same
@@ -544,6 +552,10 @@ def generate_scenario(
     failure_fraction = _fraction("failure_fraction", failure_fraction)
     release_lo, release_hi = _window("release_window", release_window, zero_ok=True)
     failure_lo, failure_hi = _window("failure_window", failure_window, zero_ok=True)
+    clusters = int(number_field("clusters", clusters, integer=True))
+    if clusters < 0:
+        raise _fail("clusters", clusters, "must be an integer >= 0 (0: tasks uniform)")
+    cluster_spread = number_field("cluster_spread", cluster_spread, positive=True)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     depot = rng.uniform(0.0, area, size=2)
     task_xy = rng.uniform(0.0, area, size=(n_tasks, 2))
@@ -552,10 +564,13 @@ def generate_scenario(
     variants: dict[str, Any] = {}
     values: dict[str, Any] = {}
     drawn = (
-        any(isinstance(v, tuple) for v in fleet.values()) or release_fraction or (failure_fraction)
+        any(isinstance(v, tuple) for v in fleet.values())
+        or release_fraction
+        or failure_fraction
+        or clusters
     )
     streams = (
-        np.random.default_rng(rng.integers(2**63)).spawn(5) if drawn else [rng] * 5
+        np.random.default_rng(rng.integers(2**63)).spawn(6) if drawn else [rng] * 6
     )  # one stream per variant field, drawn only when a variant is asked for
     for k, (key, value) in enumerate(fleet.items()):
         if isinstance(value, tuple):
@@ -579,6 +594,11 @@ def generate_scenario(
         u = streams[4].random(n_robots)
         failure = failure_hi - u * (failure_hi - failure_lo)  # in (low, high]
         variants["failure"] = np.where(chosen & (failure > 0), failure, np.inf)
+    if clusters:
+        centres = streams[5].uniform(0.0, area, size=(clusters, 2))
+        member = streams[5].integers(clusters, size=n_tasks)
+        offset = streams[5].normal(0.0, cluster_spread, size=(n_tasks, 2))
+        task_xy = np.clip(centres[member] + offset, 0.0, area)
     return Scenario(
         depot=depot,
         task_xy=task_xy,

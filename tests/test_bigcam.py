@@ -339,7 +339,7 @@ def test_options_are_checked(net: BiGCAMNet) -> None:
     episode = sampled.run(generate_scenario(20, 3, seed=1), seed=3)
     again = sampled.run(generate_scenario(20, 3, seed=1), seed=3)
     assert episode.decisions == again.decisions  # sampled with the episode's generator
-    with pytest.raises(ValueError, match="units: 'km' must be one of paper, scenario"):
+    with pytest.raises(ValueError, match="units: 'km' must be 'auto' or one of paper, scenario"):
         BiGCAMIncentive(network=net, units="km")
     with pytest.raises(ValueError, match="scale-free already"):  # the shipped model reads v1
         Allocator("bigcam", units="scenario")

@@ -231,3 +231,32 @@ def test_generate_checks_its_folder_and_bounds_the_count(tmp_path, capsys, monke
         == 0
     )
     assert len(list((tmp_path / "a").glob("*.json"))) == 3
+
+
+def test_generate_clustered_tasks(tmp_path, capsys):
+    out = tmp_path / "c"
+    assert (
+        main(
+            [
+                "generate",
+                "--tasks",
+                "40",
+                "--clusters",
+                "3",
+                "--cluster-spread",
+                "0.02",
+                "--seed",
+                "5",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    (path,) = out.glob("*.json")
+    want = generate_scenario(40, 6, seed=5, clusters=3, cluster_spread=0.02)
+    assert Scenario.load(path) == want
+    with pytest.raises(SystemExit):
+        main(["generate", "--clusters=-2", "--out", str(tmp_path / "bad")])
+    assert "argument --clusters: -2 must be >= 0" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()

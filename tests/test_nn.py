@@ -196,8 +196,10 @@ def test_v0_scales_map_the_scenario_onto_the_papers() -> None:
     assert demand * scenario.robot_capacity.mean() == pytest.approx(6.0)
     x = from_state(state, units="scenario")
     assert float(x.task_features[0, :, 2].max()) == pytest.approx(1.0)  # deadline / H
-    with pytest.raises(ValueError, match="units: 'km' must be one of paper, scenario"):
+    with pytest.raises(ValueError, match="units: 'km' must be 'auto' or one of paper, scenario"):
         from_state(state, units="km")
+    for got, want in zip(from_state(state, units="auto"), from_state(state), strict=True):
+        assert torch.equal(got, want)  # auto: the units trained in, "paper" by default
     with pytest.raises(ValueError, match="observation v1, which is scale-free already"):
         from_state(state, observation="v1", units="scenario")
 

@@ -913,3 +913,61 @@ def test_fine_tuning_refuses_what_does_not_fit(tmp_path: Path) -> None:
     start = training.init_checkpoint(shipped)
     assert shipped.arch == start.arch and shipped.arch["prior"] == "expert"
     assert shipped.init_from.endswith("default.pt") and shipped.observation == "v1"
+
+
+def test_scenario_units_train_on_what_the_plugin_reads_and_play_that_way(tmp_path: Path) -> None:
+    # --units scenario: the batched envs write the v0 observation mapped into the paper's
+    # scales exactly as a plugin's units="scenario" reads it (mrta.nn.inputs.from_state), and a
+    # model so trained plays with those units by default (units="auto").
+    from mrta.nn.inputs import from_state
+
+    env = BatchedEnv(
+        2,
+        12,
+        3,
+        observation="v0",
+        units="scenario",
+        generator={"area": 40.0, "speed": 0.4, "range": 160.0},
+    )
+    paper = BatchedEnv(
+        2, 12, 3, observation="v0", generator={"area": 40.0, "speed": 0.4, "range": 160.0}
+    )
+    env.seed(4)
+    paper.seed(4)
+    obs, plain = env.reset(), paper.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(12):
+        for i, slot in enumerate(env.slots):
+            state = slot._state()
+            x = from_state(state, observation="v0", units="scenario")
+            n_t, n_r = state.n_tasks, state.n_robots
+            assert np.array_equal(obs["task_features"][i, :n_t], x.task_features[0].numpy())
+            assert np.array_equal(obs["robot_features"][i, :n_r], x.robot_features[0].numpy())
+            assert np.array_equal(obs["time"][i], x.time[0].numpy())
+            assert np.array_equal(obs["depot"][i], x.depot[0].numpy())
+        assert not np.array_equal(obs["task_features"], plain["task_features"])  # mapped
+        assert np.array_equal(obs["action_mask"], plain["action_mask"])  # the same episodes
+        a = np.array([int(rng.choice(np.flatnonzero(m))) for m in obs["action_mask"]])
+        obs, _, _, _ = env.step(a)
+        plain, _, _, _ = paper.step(a)
+
+    config = tiny_config("capam", tmp_path / "s", observation="v0", units="scenario", steps=64)
+    result = training.train(config, progress=False, log=lambda s: None)
+    assert json.loads((tmp_path / "s" / "config.json").read_text())["config"]["units"] == (
+        "scenario"
+    )
+    assert Allocator("capam", checkpoint=str(result.model_path)).policy.units == "scenario"
+    assert Allocator("capam", checkpoint=str(result.model_path), units="paper").policy.units == (
+        "paper"
+    )
+    assert Allocator("capam").policy.units == "paper"  # the shipped models: trained in paper's
+    with pytest.raises(ValueError, match="units: 'km' must be one of paper, scenario"):
+        tiny_config("capam", tmp_path / "x", units="km").validate()
+    with pytest.raises(ValueError, match="reads observation v1"):
+        tiny_config("capam", tmp_path / "x", units="scenario").validate()
+    with pytest.raises(ValueError, match="vec 'dummy'"):
+        tiny_config(
+            "capam", tmp_path / "x", observation="v0", units="scenario", vec="dummy"
+        ).validate()
+    with pytest.raises(ValueError, match="units"):
+        BatchedEnv(1, 5, 2, observation="v1", units="scenario")

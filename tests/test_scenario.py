@@ -34,6 +34,34 @@ def test_generator_parameters():
     assert (s.deadline >= 10).all() and (s.deadline <= 20).all() and s.task_xy.max() > 1
 
 
+def test_clustered_tasks_keep_the_plain_demand_deadlines_and_depot():
+    plain = generate_scenario(300, 6, seed=4)
+    a = generate_scenario(300, 6, seed=4, clusters=5, cluster_spread=0.02)
+    assert a == generate_scenario(300, 6, seed=4, clusters=5, cluster_spread=0.02)
+    assert np.array_equal(a.demand, plain.demand) and np.array_equal(a.deadline, plain.deadline)
+    assert np.array_equal(a.depot, plain.depot) and not np.array_equal(a.task_xy, plain.task_xy)
+    assert (a.task_xy >= 0).all() and (a.task_xy <= 1).all()
+
+    def mean_nearest(xy: np.ndarray) -> float:
+        d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
+        np.fill_diagonal(d, np.inf)
+        return float(d.min(axis=1).mean())
+
+    # five tight clusters: neighbours far closer than uniform tasks' (about 0.029 km at 300)
+    assert mean_nearest(a.task_xy) < 0.5 * mean_nearest(plain.task_xy)
+    # tasks sit within a few spreads of one of only five centres: at most 5 big groups
+    groups = np.unique(np.round(a.task_xy / 0.2), axis=0)
+    assert len(groups) <= 20 < len(np.unique(np.round(plain.task_xy / 0.2), axis=0))
+    # the fleet variants are drawn from streams of their own: clusters do not move them
+    mixed = generate_scenario(30, 6, seed=4, speed=(0.005, 0.015))
+    both = generate_scenario(30, 6, seed=4, speed=(0.005, 0.015), clusters=3)
+    assert np.array_equal(mixed.speed, both.speed)
+    with pytest.raises(ValueError, match="clusters"):
+        generate_scenario(5, 1, clusters=-1)
+    with pytest.raises(ValueError, match="cluster_spread"):
+        generate_scenario(5, 1, clusters=2, cluster_spread=0.0)
+
+
 def test_file_round_trip(tmp_path):
     s = generate_scenario(30, 5, seed=3)
     path = s.save(tmp_path / "s.json")

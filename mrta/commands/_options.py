@@ -136,6 +136,20 @@ def add_generator_options(parser: argparse.ArgumentParser) -> None:
         help="side of the square holding depot and tasks, km (default 1)",
     )
     g.add_argument(
+        "--clusters",
+        type=nonnegative_int,
+        default=0,
+        metavar="K",
+        help="task locations around K cluster centres (default 0: uniform, the paper's)",
+    )
+    g.add_argument(
+        "--cluster-spread",
+        type=positive_float,
+        default=0.05,
+        metavar="KM",
+        help="standard deviation of a task's offset from its cluster centre, km (default 0.05)",
+    )
+    g.add_argument(
         "--problem",
         default="collective-transport",
         metavar="NAME",
@@ -201,6 +215,9 @@ def generator_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     }
     if getattr(args, "problem", "collective-transport") != "collective-transport":
         kwargs["problem"] = args.problem
+    if getattr(args, "clusters", 0):
+        kwargs["clusters"] = args.clusters
+        kwargs["cluster_spread"] = args.cluster_spread
     if getattr(args, "release_fraction", 0.0):
         kwargs["release_fraction"] = args.release_fraction
         kwargs["release_window"] = tuple(args.release_window)

@@ -30,7 +30,7 @@ from mrta.commands._options import (
     positive_int,
     probability,
 )
-from mrta.features import OBSERVATIONS
+from mrta.features import OBSERVATIONS, UNITS
 from mrta.rl.learned import learned_model, learned_names
 
 #: Kept in step with mrta.rl: these are imported here without torch (``mrta train --help``).
@@ -113,6 +113,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="v1: scale-free, variant-aware (default for capam and bigcam); v0: the paper's "
         "features (what the shipped models read)",
+    )
+    m.add_argument(
+        "--units",
+        choices=UNITS,
+        default="paper",
+        help="observation v0: read the scenarios' numbers as the paper's units (default) or "
+        "mapped into them first (scenario: as the plugins' units=scenario; a model so "
+        "trained plays that way by default)",
     )
     g = p.add_argument_group("PPO (defaults: the paper's settings)")
     g.add_argument("--n-envs", type=positive_int, default=1, help="vectorised envs (default 1)")
@@ -325,6 +333,7 @@ def run(args: argparse.Namespace) -> int:
             mix=_mix(args.mix),
             curriculum_steps=args.curriculum_steps,
             observation=args.observation,
+            units=args.units,
             precision=args.precision or "fp32",
             compact=not args.no_compact,
             save_minutes=args.save_minutes,

@@ -34,6 +34,7 @@ from mrta.features import (
     OBSERVATIONS,
     TIME_SCALE,
     UNITS,
+    map_units_v0,
     observation_of,
     robot_features,
     robot_features_v1,
@@ -42,7 +43,6 @@ from mrta.features import (
     task_features_v1,
     task_mask_v1,
     time_v1,
-    units_v0,
 )
 from mrta.interfaces import TransportState
 
@@ -126,11 +126,14 @@ def set_threads(threads: int | None) -> None:
     torch.set_num_threads(threads)
 
 
-def check_units(units: str, observation: str) -> str:
-    """``units`` of a learned plugin, checked: one of :data:`mrta.features.UNITS`, and
-    ``"scenario"`` only for a v0 network (v1 is scale-free already)."""
+def check_units(units: str, observation: str, trained: str = "paper") -> str:
+    """``units`` of a learned plugin, checked: ``"auto"`` (the units the network was trained
+    in, ``trained``) or one of :data:`mrta.features.UNITS`, and ``"scenario"`` only for a v0
+    network (v1 is scale-free already)."""
+    if units == "auto":
+        units = trained
     if units not in UNITS:
-        raise ValueError(f"units: {units!r} must be one of {', '.join(UNITS)}")
+        raise ValueError(f"units: {units!r} must be 'auto' or one of {', '.join(UNITS)}")
     if units == "scenario" and observation != "v0":
         raise ValueError(
             f"units: 'scenario' maps a scenario into the paper's scales for a v0 network; this "
@@ -162,12 +165,7 @@ def from_state(
     depot = np.asarray(state.depot, dtype=np.float32)
     now = state.time / TIME_SCALE
     if units == "scenario":
-        length, scale, demand = units_v0(state)
-        task_np[:, 0:2] *= length
-        task_np[:, 2] *= scale
-        task_np[:, 3] *= demand
-        robot_np[:, 0:2] *= length
-        robot_np[:, 4] *= scale
+        length, scale = map_units_v0(state, task_np, robot_np)
         depot = depot * np.float32(length)
         now *= scale
     tf = torch.from_numpy(task_np).unsqueeze(0)

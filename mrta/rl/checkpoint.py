@@ -301,7 +301,18 @@ def build_network(
             f"but its architecture reads {reads!r}: incompatible"
         )
     net.load_state_dict(checkpoint.weights)
+    #: The units the network was trained in (``mrta train --units``; "paper" before there was a
+    #: choice): what a plugin's ``units="auto"`` reads.
+    setattr(net, "units", trained_units(checkpoint))  # noqa: B010 - nn.Module typing
     return net.eval()
+
+
+def trained_units(checkpoint: Checkpoint) -> str:
+    """The units a checkpoint's network was trained in: its training config's ``units``
+    (``"paper"`` or ``"scenario"``; ``"paper"`` where the config has none)."""
+    config = checkpoint.training.get("config") if isinstance(checkpoint.training, dict) else None
+    units = config.get("units", "paper") if isinstance(config, dict) else "paper"
+    return units if isinstance(units, str) else "paper"
 
 
 def load_network(

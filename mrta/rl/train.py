@@ -71,7 +71,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from mrta.allocator import Allocator
-from mrta.features import OBSERVATIONS, feature_sizes
+from mrta.features import OBSERVATIONS, UNITS, feature_sizes
 from mrta.files import atomic_write, read_json, write_json
 from mrta.memory import HEADROOM, available_bytes, episode_bytes
 from mrta.rl.checkpoint import (
@@ -136,7 +136,11 @@ class TrainConfig:
 
     ``observation``: ``"v0"`` or ``"v1"`` (docs/env.md); None: v1 for a network that takes
     its feature widths (``task_features``, ``robot_features``: CapAM, BiG-CAM), else what the
-    network reads (filled in by :meth:`resolve`). ``mix``: a preset name (``sizes``,
+    network reads (filled in by :meth:`resolve`). ``units``: how a v0 observation reads a
+    scenario's numbers, as the learned plugins' option: ``"paper"`` (default, as every shipped
+    model was trained) or ``"scenario"`` (mapped into the paper's scales first,
+    :func:`mrta.features.units_v0`; a network so trained plays with ``units="scenario"`` by
+    default, ``vec="batched"`` only). ``mix``: a preset name (``sizes``,
     ``variants``, ``all``) or a :meth:`mrta.rl.mix.ScenarioMix.to_dict` mapping, replacing
     ``tasks``, ``robots`` and ``generator``; ``curriculum_steps`` ramps its sizes in.
     ``precision``: ``"bf16"`` runs the networks' matrix products in bfloat16 (CPU autocast);
@@ -185,6 +189,7 @@ class TrainConfig:
     teacher_options: dict[str, Any] = field(default_factory=dict)
     threads: int = 0
     observation: str | None = None
+    units: str = "paper"
     mix: Any = None
     curriculum_steps: int = 0
     precision: str = "fp32"
@@ -273,6 +278,8 @@ class TrainConfig:
             raise ValueError(
                 f"observation: {self.observation!r} must be one of {', '.join(OBSERVATIONS)}"
             )
+        if self.units not in UNITS:
+            raise ValueError(f"units: {self.units!r} must be one of {', '.join(UNITS)}")
         mix = self.scenario_mix()  # ValueError naming a bad mix
         if mix is not None and mix.curriculum_steps and self.vec == "subproc":
             raise ValueError("curriculum_steps: needs --vec batched or dummy (not subproc)")
@@ -285,7 +292,12 @@ class TrainConfig:
             raise ValueError(f"arch: {self.arch!r} must be a dict of hyperparameters")
         if not isinstance(self.generator, dict):
             raise ValueError(f"generator: {self.generator!r} must be a dict of options")
-        resolve_observation(learned, self.arch, self.observation, self.model)
+        reads, _ = resolve_observation(learned, self.arch, self.observation, self.model)
+        if self.units != "paper" and (reads != "v0" or self.vec != "batched"):
+            raise ValueError(
+                f"units: {self.units!r} maps a v0 observation in the batched envs; this run "
+                f"reads observation {reads} with vec {self.vec!r} (v1 is scale-free already)"
+            )
         if self.init_from_expert and learned.imitation is None:
             raise ValueError(
                 f"init_from_expert: model {self.model!r} has no warm start (its "
@@ -476,6 +488,7 @@ def make_vec_env(config: TrainConfig) -> VecEnv:
             generator=dict(config.generator),
             observation=observation,
             mix=mix,
+            units=config.units,
         )
     factory = partial(
         TrainingEnv,

@@ -33,7 +33,7 @@ from mrta.env import (
     empty_observation_v1,
     write_observation_v1,
 )
-from mrta.features import TIME_SCALE, robot_features, task_features
+from mrta.features import TIME_SCALE, UNITS, map_units_v0, robot_features, task_features
 from mrta.interfaces import DEPOT, Matcher
 from mrta.rl.envs import LOG_WEIGHT_LIMIT, restore_slot, slot_resume_state, training_space
 from mrta.rl.learned import ACTION_KINDS
@@ -55,12 +55,16 @@ def _empty_v0(max_tasks: int, max_robots: int, n: int) -> dict[str, np.ndarray]:
     }
 
 
-def _write_v0(state: Any, obs: dict[str, np.ndarray], row: int) -> None:
-    """The v0 training observation of ``state`` (TrainingEnv's) into batch row ``row``."""
+def _write_v0(state: Any, obs: dict[str, np.ndarray], row: int, units: str = "paper") -> None:
+    """The v0 training observation of ``state`` (TrainingEnv's) into batch row ``row``;
+    ``units="scenario"``: mapped into the paper's scales as a plugin's ``units="scenario"``
+    reads it (:func:`mrta.features.map_units_v0`)."""
     n_t, n_r = state.n_tasks, state.n_robots
-    obs["task_features"][row, :n_t] = task_features(state)
+    task, robot = task_features(state), robot_features(state)
+    length, scale = map_units_v0(state, task, robot) if units == "scenario" else (1.0, 1.0)
+    obs["task_features"][row, :n_t] = task
     obs["task_mask"][row, :n_t] = 1
-    obs["robot_features"][row, :n_r] = robot_features(state)
+    obs["robot_features"][row, :n_r] = robot
     obs["robot_mask"][row, :n_r] = 1
     robot = state.robot
     obs["robot"][row] = max(robot, 0)
@@ -68,8 +72,10 @@ def _write_v0(state: Any, obs: dict[str, np.ndarray], row: int) -> None:
     mask = obs["action_mask"][row]
     mask[0] = 1
     mask[1 : n_t + 1] = state.feasible[robot] if robot >= 0 else 0
-    obs["time"][row, 0] = state.time / TIME_SCALE
+    obs["time"][row, 0] = state.time / TIME_SCALE * scale
     obs["depot"][row] = state.depot
+    if units == "scenario":
+        obs["depot"][row] *= np.float32(length)  # as from_state: in float32
 
 
 class BatchedEnv(VecEnv):
@@ -85,6 +91,9 @@ class BatchedEnv(VecEnv):
         mix: draw every episode's scenario from this mixture instead (sizes padded to its
             largest).
         matcher: the registered matcher of the ``"bigraph"`` action (one per env).
+        units: ``"paper"`` (default) or ``"scenario"`` (observation v0 only): every
+            observation mapped into the paper's scales as a plugin's ``units="scenario"``
+            reads it (docs/env.md).
     """
 
     def __init__(
@@ -98,6 +107,7 @@ class BatchedEnv(VecEnv):
         observation: str = "v1",
         mix: ScenarioMix | None = None,
         matcher: str = "hungarian",
+        units: str = "paper",
     ) -> None:
         if action not in ACTION_KINDS:
             raise ValueError(f"action: {action!r} must be one of {', '.join(ACTION_KINDS)}")
@@ -116,7 +126,13 @@ class BatchedEnv(VecEnv):
             )
             for _ in range(n_envs)
         ]
+        if units not in UNITS or (units != "paper" and observation != "v0"):
+            raise ValueError(
+                f"units: {units!r} must be 'paper', or 'scenario' with observation v0 "
+                f"(this env: {observation})"
+            )
         self.observation_version = observation
+        self.units = units
         self.action_kind = action
         self.max_tasks, self.max_robots = max_tasks, max_robots
         self.matchers: list[Matcher] = (
@@ -158,7 +174,7 @@ class BatchedEnv(VecEnv):
         if self.observation_version == "v1":
             write_observation_v1(state, obs, i)
         else:
-            _write_v0(state, obs, i)
+            _write_v0(state, obs, i, self.units)
 
     def _row(self, i: int, buffer: int) -> dict[str, np.ndarray]:
         """A copy of slot ``i``'s observation in batch ``buffer`` (one env's, no batch axis)."""

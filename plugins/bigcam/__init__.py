@@ -34,7 +34,7 @@ def create(
     greedy: Literal["mean", "median"] | None = None,
     sample: bool = False,
     threads: int | None = 1,
-    units: Literal["paper", "scenario"] = "paper",
+    units: Literal["auto", "paper", "scenario"] = "auto",
 ) -> IncentiveModel:
     """Build the BiG-CAM incentive (see :class:`mrta_plugins.bigcam.incentive.BiGCAMIncentive`).
 
@@ -68,7 +68,7 @@ def create_nearest(
     greedy: Literal["mean", "median"] | None = None,
     sample: bool = False,
     threads: int | None = 1,
-    units: Literal["paper", "scenario"] = "paper",
+    units: Literal["auto", "paper", "scenario"] = "auto",
 ) -> IncentiveModel:
     """BiG-CAM on the paper's reduced bigraph (the decider, 5 nearest robots, 50 nearest
     tasks): ``bigcam`` with ``bigraph="nearest"``, registered under its own name so that a

@@ -40,9 +40,10 @@ class BiGCAMIncentive(IncentiveModel[TransportState]):
         greedy: ``"mean"`` or ``"median"`` deterministic weights (default: the model's own).
         sample: draw the weights from the LogNormal (episode generator) instead.
         threads: torch CPU threads (None: leave torch's setting).
-        units: ``"paper"`` (the scenario's numbers read as the paper's units) or
-            ``"scenario"`` (a v0 network only: its scales mapped into the paper's first,
-            :func:`mrta.features.units_v0`).
+        units: ``"auto"`` (default: the units the network was trained in, ``mrta train
+            --units``; ``"paper"`` for every shipped model), ``"paper"`` (the scenario's
+            numbers read as the paper's units) or ``"scenario"`` (a v0 network only: its
+            scales mapped into the paper's first, :func:`mrta.features.units_v0`).
     """
 
     name = "bigcam"
@@ -59,7 +60,7 @@ class BiGCAMIncentive(IncentiveModel[TransportState]):
         greedy: str | None = None,
         sample: bool = False,
         threads: int | None = None,
-        units: str = "paper",
+        units: str = "auto",
     ) -> None:
         trained_greedy = "mean"
         if network is None:
@@ -87,7 +88,7 @@ class BiGCAMIncentive(IncentiveModel[TransportState]):
         self.net = network.eval()
         #: The observation version the network reads (its feature widths; docs/env.md).
         self.observation: str = network.observation
-        self.units = check_units(units, self.observation)
+        self.units = check_units(units, self.observation, getattr(self.net, "units", "paper"))
         self.bigraph, self.peers, self.n_tasks = bigraph, peers, tasks
         self.label = "BiG-CAM (nearest)" if bigraph == "nearest" else type(self).label
         self.sample = bool(sample)

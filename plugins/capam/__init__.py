@@ -31,7 +31,7 @@ def create(
     network: Any = None,
     sample: bool = False,
     threads: int | None = 1,
-    units: Literal["paper", "scenario"] = "paper",
+    units: Literal["auto", "paper", "scenario"] = "auto",
 ) -> Policy:
     """Build the CapAM policy (see :class:`mrta_plugins.capam.policy.CapAMPolicy`; one torch
     thread unless asked, as bigcam)."""
@@ -47,7 +47,7 @@ def create_matched(
     *,
     network: Any = None,
     threads: int | None = 1,
-    units: Literal["paper", "scenario"] = "paper",
+    units: Literal["auto", "paper", "scenario"] = "auto",
     unmatched: Literal["best", "depot"] = "best",
 ) -> IncentiveModel:
     """Build CapAM matched (see :class:`mrta_plugins.capam.incentive.CapAMIncentive`): every

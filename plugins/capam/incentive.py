@@ -45,7 +45,7 @@ class CapAMIncentive(IncentiveModel[TransportState]):
             with; ``"default"`` plays today's shipped CapAM under the matching).
         network: a CapAMNet to use instead of a checkpoint (tests, experiments).
         threads: torch CPU threads (None: leave torch's setting).
-        units: ``"paper"`` or ``"scenario"`` (a v0 network only), as
+        units: ``"auto"`` (default), ``"paper"`` or ``"scenario"`` (a v0 network only), as
             :class:`mrta_plugins.capam.policy.CapAMPolicy`.
         unmatched: what the Allocator does with a decider the matching leaves unmatched:
             ``"best"`` (default: it takes its own most probable task, CapAM's choice among
@@ -65,7 +65,7 @@ class CapAMIncentive(IncentiveModel[TransportState]):
         *,
         network: CapAMNet | None = None,
         threads: int | None = None,
-        units: str = "paper",
+        units: str = "auto",
         unmatched: str = "best",
     ) -> None:
         if checkpoint is None and network is None:
@@ -73,7 +73,7 @@ class CapAMIncentive(IncentiveModel[TransportState]):
         self.net = capam_network(checkpoint, network, threads)
         #: The observation version the network reads (its feature widths; docs/env.md).
         self.observation: str = self.net.observation
-        self.units = check_units(units, self.observation)
+        self.units = check_units(units, self.observation, getattr(self.net, "units", "paper"))
         #: What an unmatched decider does (the Allocator's rule unless it is given another).
         self.unmatched = check_unmatched(unmatched)
         self._tasks = TaskCache()

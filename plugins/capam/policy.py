@@ -44,9 +44,11 @@ class CapAMPolicy(Policy[TransportState]):
         sample: sample the action from the policy (with the episode's generator) instead of
             taking the most probable one.
         threads: torch CPU threads (None: leave torch's setting).
-        units: ``"paper"``: the scenario's numbers are read as the paper's km, s and demand
-            units; ``"scenario"`` (a v0 network only): its own scales are mapped into the
-            paper's first (:func:`mrta.features.units_v0`), for instances in other units.
+        units: ``"auto"`` (default): the units the network was trained in (``mrta train
+            --units``; ``"paper"`` for every shipped model); ``"paper"``: the scenario's
+            numbers are read as the paper's km, s and demand units; ``"scenario"`` (a v0
+            network only): its own scales are mapped into the paper's first
+            (:func:`mrta.features.units_v0`), for instances in other units.
     """
 
     name = "capam"
@@ -59,12 +61,12 @@ class CapAMPolicy(Policy[TransportState]):
         network: CapAMNet | None = None,
         sample: bool = False,
         threads: int | None = None,
-        units: str = "paper",
+        units: str = "auto",
     ) -> None:
         self.net = capam_network(checkpoint, network, threads)
         #: The observation version the network reads (its feature widths; docs/env.md).
         self.observation: str = self.net.observation
-        self.units = check_units(units, self.observation)
+        self.units = check_units(units, self.observation, getattr(self.net, "units", "paper"))
         self.sample = bool(sample)
         self.rng = np.random.default_rng(0)
         self._tasks = TaskCache()
