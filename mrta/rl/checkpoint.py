@@ -310,8 +310,8 @@ def build_network(
 def trained_units(checkpoint: Checkpoint) -> str:
     """The units a checkpoint's network was trained in: its training config's ``units``
     (``"paper"`` or ``"scenario"``; ``"paper"`` where the config has none)."""
-    config = checkpoint.training.get("config") if isinstance(checkpoint.training, dict) else None
-    units = config.get("units", "paper") if isinstance(config, dict) else "paper"
+    config = checkpoint.training.get("config")
+    units = config.get("units") if isinstance(config, dict) else None
     return units if isinstance(units, str) else "paper"
 
 
