@@ -502,6 +502,7 @@ def generate_scenario(
     failure_window: tuple[float, float] = (50.0, 400.0),
     clusters: int = 0,
     cluster_spread: float = 0.05,
+    cluster_deadline_width: float = 1.0,
     problem: str = DEFAULT_PROBLEM,
 ) -> Scenario:
     """Draw one scenario of the paper's distribution (docs/problem.md, section 1.1), fully seeded.
@@ -528,6 +529,12 @@ def generate_scenario(
             per axis and clipped to the square (clustered clients, as in Solomon's and
             Gehring and Homberger's C instances). Demand and deadlines stay the plain ones.
         cluster_spread: the standard deviation of a task's offset from its centre, km.
+        cluster_deadline_width: 1 (default): deadlines independent of the layout, the plain
+            ones; w in (0, 1) (needs ``clusters``): each cluster has a deadline window of
+            width w times the deadline range (its start uniform, the window inside the
+            range), and a task's deadline sits at its plain deadline's relative place in its
+            cluster's window, so neighbouring tasks have alike deadlines (as in the C
+            instances, whose time windows follow routes).
         problem: the Problem the scenario names (default ``collective-transport``).
 
     The depot and the tasks are drawn first, exactly as for the plain scenario of the same
@@ -556,6 +563,17 @@ def generate_scenario(
     if clusters < 0:
         raise _fail("clusters", clusters, "must be an integer >= 0 (0: tasks uniform)")
     cluster_spread = number_field("cluster_spread", cluster_spread, positive=True)
+    cluster_deadline_width = number_field(
+        "cluster_deadline_width", cluster_deadline_width, positive=True
+    )
+    if cluster_deadline_width > 1.0:
+        raise _fail("cluster_deadline_width", cluster_deadline_width, "must be in (0, 1]")
+    if cluster_deadline_width < 1.0 and not clusters:
+        raise _fail(
+            "cluster_deadline_width",
+            cluster_deadline_width,
+            "below 1 needs clusters >= 1 (deadline windows are per cluster)",
+        )
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     depot = rng.uniform(0.0, area, size=2)
     task_xy = rng.uniform(0.0, area, size=(n_tasks, 2))
@@ -581,6 +599,16 @@ def generate_scenario(
                 values[key] = streams[k].uniform(lo, hi, size=n_robots)
         else:
             values[key] = int(value) if key == "capacity" else value
+    if clusters:
+        centres = streams[5].uniform(0.0, area, size=(clusters, 2))
+        member = streams[5].integers(clusters, size=n_tasks)
+        offset = streams[5].normal(0.0, cluster_spread, size=(n_tasks, 2))
+        task_xy = np.clip(centres[member] + offset, 0.0, area)
+        if cluster_deadline_width < 1.0:  # drawn after the layout: the layout stays
+            spread = hi_d - lo_d
+            start = lo_d + streams[5].random(clusters) * (1.0 - cluster_deadline_width) * spread
+            place = (task_deadline - lo_d) / spread if spread > 0 else 0.0
+            task_deadline = start[member] + place * cluster_deadline_width * spread
     if release_fraction:
         chosen = streams[3].random(n_tasks) < release_fraction
         u = streams[3].random(n_tasks)
@@ -594,11 +622,6 @@ def generate_scenario(
         u = streams[4].random(n_robots)
         failure = failure_hi - u * (failure_hi - failure_lo)  # in (low, high]
         variants["failure"] = np.where(chosen & (failure > 0), failure, np.inf)
-    if clusters:
-        centres = streams[5].uniform(0.0, area, size=(clusters, 2))
-        member = streams[5].integers(clusters, size=n_tasks)
-        offset = streams[5].normal(0.0, cluster_spread, size=(n_tasks, 2))
-        task_xy = np.clip(centres[member] + offset, 0.0, area)
     return Scenario(
         depot=depot,
         task_xy=task_xy,

@@ -256,6 +256,15 @@ def test_generate_clustered_tasks(tmp_path, capsys):
     (path,) = out.glob("*.json")
     want = generate_scenario(40, 6, seed=5, clusters=3, cluster_spread=0.02)
     assert Scenario.load(path) == want
+    windows = tmp_path / "w"
+    args = ["generate", "--tasks", "40", "--clusters", "3", "--seed", "5", "--out", str(windows)]
+    assert main([*args, "--cluster-deadline-width", "0.25"]) == 0
+    (path,) = windows.glob("*.json")
+    want = generate_scenario(40, 6, seed=5, clusters=3, cluster_deadline_width=0.25)
+    assert Scenario.load(path) == want
+    bad = ["generate", "--cluster-deadline-width", "0.5", "--out", str(tmp_path / "bad")]
+    assert main(bad) == 2
+    assert "cluster_deadline_width: 0.5 below 1 needs clusters" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["generate", "--clusters=-2", "--out", str(tmp_path / "bad")])
     assert "argument --clusters: -2 must be >= 0" in capsys.readouterr().err

@@ -62,6 +62,42 @@ def test_clustered_tasks_keep_the_plain_demand_deadlines_and_depot():
         generate_scenario(5, 1, clusters=2, cluster_spread=0.0)
 
 
+def _neighbour_deadline_correlation(s) -> float:
+    """Correlation of each task's deadline with its nearest neighbour's."""
+    d = np.linalg.norm(s.task_xy[:, None] - s.task_xy[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    return float(np.corrcoef(s.deadline, s.deadline[d.argmin(axis=1)])[0, 1])
+
+
+def test_cluster_deadline_windows_give_neighbours_alike_deadlines():
+    layout = generate_scenario(300, 6, seed=4, clusters=10, cluster_spread=0.02)
+    a = generate_scenario(
+        300, 6, seed=4, clusters=10, cluster_spread=0.02, cluster_deadline_width=0.2
+    )
+    assert a == generate_scenario(
+        300, 6, seed=4, clusters=10, cluster_spread=0.02, cluster_deadline_width=0.2
+    )
+    # the layout, demand and depot are the clustered scenario's; only the deadlines move
+    assert np.array_equal(a.task_xy, layout.task_xy) and np.array_equal(a.demand, layout.demand)
+    assert not np.array_equal(a.deadline, layout.deadline)
+    assert (a.deadline >= 165.0).all() and (a.deadline <= 550.0).all()
+    assert _neighbour_deadline_correlation(layout) < 0.3 < 0.6 < _neighbour_deadline_correlation(a)
+    # a width of 1 is the plain deadline draw, bit for bit
+    assert generate_scenario(300, 6, seed=4, clusters=10, cluster_deadline_width=1.0) == (
+        generate_scenario(300, 6, seed=4, clusters=10)
+    )
+    # releases are drawn from the moved deadlines: each still before its task's deadline
+    dyn = generate_scenario(
+        200, 6, seed=2, clusters=8, cluster_deadline_width=0.1, release_fraction=1.0
+    )
+    assert (dyn.release < dyn.deadline).all()
+    for bad in (0.0, 1.5):
+        with pytest.raises(ValueError, match="cluster_deadline_width"):
+            generate_scenario(5, 1, clusters=2, cluster_deadline_width=bad)
+    with pytest.raises(ValueError, match="needs clusters"):
+        generate_scenario(5, 1, cluster_deadline_width=0.5)
+
+
 def test_file_round_trip(tmp_path):
     s = generate_scenario(30, 5, seed=3)
     path = s.save(tmp_path / "s.json")

@@ -150,6 +150,14 @@ def add_generator_options(parser: argparse.ArgumentParser) -> None:
         help="standard deviation of a task's offset from its cluster centre, km (default 0.05)",
     )
     g.add_argument(
+        "--cluster-deadline-width",
+        type=positive_float,
+        default=1.0,
+        metavar="W",
+        help="each cluster's deadline window, a fraction (0, 1] of the deadline range "
+        "(default 1: deadlines independent of the layout)",
+    )
+    g.add_argument(
         "--problem",
         default="collective-transport",
         metavar="NAME",
@@ -218,6 +226,8 @@ def generator_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     if getattr(args, "clusters", 0):
         kwargs["clusters"] = args.clusters
         kwargs["cluster_spread"] = args.cluster_spread
+    if getattr(args, "cluster_deadline_width", 1.0) != 1.0:
+        kwargs["cluster_deadline_width"] = args.cluster_deadline_width
     if getattr(args, "release_fraction", 0.0):
         kwargs["release_fraction"] = args.release_fraction
         kwargs["release_window"] = tuple(args.release_window)
