@@ -503,6 +503,7 @@ def generate_scenario(
     clusters: int = 0,
     cluster_spread: float = 0.05,
     cluster_deadline_width: float = 1.0,
+    route_slack: tuple[float, float] | None = None,
     problem: str = DEFAULT_PROBLEM,
 ) -> Scenario:
     """Draw one scenario of the paper's distribution (docs/problem.md, section 1.1), fully seeded.
@@ -535,6 +536,15 @@ def generate_scenario(
             range), and a task's deadline sits at its plain deadline's relative place in its
             cluster's window, so neighbouring tasks have alike deadlines (as in the C
             instances, whose time windows follow routes).
+        route_slack: None (default): the deadlines above; (low, high), s: deadlines laid
+            along a plan, as Gehring and Homberger built their instances' time windows from
+            a routing solution. The fleet plays a greedy plan under the rules (each robot,
+            when it is next to decide, goes to the nearest task with demand left that it can
+            reach and still get home, or reloads at the depot), and each task's deadline is
+            the time that plan completes it plus a slack uniform in [low, high] s: every
+            task can be completed, and neighbouring tasks have alike deadlines. It replaces
+            ``deadline`` (and ``cluster_deadline_width``); a task the fleet can never reach
+            keeps its plain deadline. The plan ignores releases and failures.
         problem: the Problem the scenario names (default ``collective-transport``).
 
     The depot and the tasks are drawn first, exactly as for the plain scenario of the same
@@ -574,6 +584,8 @@ def generate_scenario(
             cluster_deadline_width,
             "below 1 needs clusters >= 1 (deadline windows are per cluster)",
         )
+    if route_slack is not None:
+        route_slack = _window("route_slack", route_slack, zero_ok=True)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     depot = rng.uniform(0.0, area, size=2)
     task_xy = rng.uniform(0.0, area, size=(n_tasks, 2))
@@ -586,9 +598,10 @@ def generate_scenario(
         or release_fraction
         or failure_fraction
         or clusters
+        or route_slack is not None
     )
     streams = (
-        np.random.default_rng(rng.integers(2**63)).spawn(6) if drawn else [rng] * 6
+        np.random.default_rng(rng.integers(2**63)).spawn(7) if drawn else [rng] * 7
     )  # one stream per variant field, drawn only when a variant is asked for
     for k, (key, value) in enumerate(fleet.items()):
         if isinstance(value, tuple):
@@ -609,6 +622,18 @@ def generate_scenario(
             start = lo_d + streams[5].random(clusters) * (1.0 - cluster_deadline_width) * spread
             place = (task_deadline - lo_d) / spread if spread > 0 else 0.0
             task_deadline = start[member] + place * cluster_deadline_width * spread
+    if route_slack is not None:
+        done = plan_completion_times(
+            depot,
+            task_xy,
+            task_demand,
+            n_robots,
+            values["capacity"],
+            values["range"],
+            values["speed"],
+        )
+        slack = streams[6].uniform(route_slack[0], route_slack[1], size=n_tasks)
+        task_deadline = np.where(np.isfinite(done), done + slack, task_deadline)
     if release_fraction:
         chosen = streams[3].random(n_tasks) < release_fraction
         u = streams[3].random(n_tasks)
@@ -635,6 +660,63 @@ def generate_scenario(
         problem=problem,
         **variants,
     )
+
+
+def plan_completion_times(
+    depot: np.ndarray,
+    task_xy: np.ndarray,
+    demand: np.ndarray,
+    n_robots: int,
+    capacity: int | np.ndarray,
+    range: float | np.ndarray,
+    speed: float | np.ndarray,
+) -> np.ndarray:
+    """When a greedy plan of the fleet completes each task, s (inf: never), deadlines aside.
+
+    All robots start at the depot at t = 0 with full payload and range. The robot that decides
+    next (the earliest, ties to the lowest index; docs/problem.md, section 1.2) goes to the
+    nearest task with demand left that it can reach and still get home on its remaining range,
+    and commits min(payload, demand left) there (section 1.4); with an empty payload, or no such
+    task, it goes to the depot and reloads, and a robot at the depot with no such task retires.
+    A task is completed at the arrival that brings its last unit.
+
+    Args:
+        depot: (2,) km. task_xy: (N_T, 2) km. demand: (N_T,) units. n_robots: N_R.
+        capacity, range, speed: the fleet's (one value) or per robot (N_R,): units, km, km/s.
+    """
+    n_tasks = len(task_xy)
+    cap = np.broadcast_to(np.asarray(capacity, dtype=np.float64), (n_robots,))
+    full_range = np.broadcast_to(np.asarray(range, dtype=np.float64), (n_robots,))
+    v = np.broadcast_to(np.asarray(speed, dtype=np.float64), (n_robots,))
+    home = np.linalg.norm(task_xy - depot, axis=1)  # (N_T,) km
+    left = np.asarray(demand, dtype=np.float64).copy()
+    done = np.full(n_tasks, np.inf)
+    time = np.zeros(n_robots)
+    payload = cap.copy()
+    range_left = full_range.copy()
+    where = np.full(n_robots, -1)  # -1: the depot
+    active = np.ones(n_robots, dtype=bool)
+    while active.any() and (left > 0).any():
+        r = int(np.argmin(np.where(active, time, np.inf)))
+        at = depot if where[r] < 0 else task_xy[where[r]]
+        leg = np.linalg.norm(task_xy - at, axis=1)
+        ok = (left > 0) & (leg + home <= range_left[r])
+        if payload[r] > 0 and ok.any():
+            i = int(np.argmin(np.where(ok, leg, np.inf)))
+            time[r] += leg[i] / v[r]
+            range_left[r] -= leg[i]
+            q = min(payload[r], left[i])
+            payload[r] -= q
+            left[i] -= q
+            if left[i] <= 0:
+                done[i] = time[r]
+            where[r] = i
+        elif where[r] < 0:
+            active[r] = False  # at the depot with nothing it can reach: retires
+        else:
+            time[r] += home[where[r]] / v[r]
+            payload[r], range_left[r], where[r] = cap[r], full_range[r], -1
+    return done
 
 
 def _bounds(name: str, value: object, *, integer: bool = False) -> float | tuple[float, float]:

@@ -262,6 +262,11 @@ def test_generate_clustered_tasks(tmp_path, capsys):
     (path,) = windows.glob("*.json")
     want = generate_scenario(40, 6, seed=5, clusters=3, cluster_deadline_width=0.25)
     assert Scenario.load(path) == want
+    routes = tmp_path / "r"
+    assert main([*args[:-1], str(routes), "--route-slack", "0", "50"]) == 0
+    (path,) = routes.glob("*.json")
+    want = generate_scenario(40, 6, seed=5, clusters=3, route_slack=(0.0, 50.0))
+    assert Scenario.load(path) == want
     bad = ["generate", "--cluster-deadline-width", "0.5", "--out", str(tmp_path / "bad")]
     assert main(bad) == 2
     assert "cluster_deadline_width: 0.5 below 1 needs clusters" in capsys.readouterr().err

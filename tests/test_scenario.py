@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from mrta import Scenario, generate_scenario
-from mrta.scenario import load_scenarios
+from mrta.interfaces import DEPOT, Policy
+from mrta.scenario import load_scenarios, plan_completion_times
+from mrta.simulate import run_episode
 
 
 def _valid() -> dict:
@@ -96,6 +98,63 @@ def test_cluster_deadline_windows_give_neighbours_alike_deadlines():
             generate_scenario(5, 1, clusters=2, cluster_deadline_width=bad)
     with pytest.raises(ValueError, match="needs clusters"):
         generate_scenario(5, 1, cluster_deadline_width=0.5)
+
+
+class _Nearest(Policy):
+    """The nearest feasible task (ties: the lowest), else the depot: the plan's greedy rule."""
+
+    def reset(self, scenario, rng) -> None:
+        pass
+
+    def decide(self, state, robot) -> int:
+        tasks = state.feasible[robot].nonzero()[0]
+        if not tasks.size:
+            return DEPOT
+        node = state.robot_node[robot]
+        return int(tasks[np.argmin(state.dist[node, tasks + 1])]) + 1
+
+
+def test_route_deadlines_follow_a_plan_the_fleet_can_play():
+    kw = dict(capacity=(20, 40), demand=(3, 12), speed=0.007, clusters=12, cluster_spread=0.03)
+    plain = generate_scenario(120, 8, seed=3, **kw)
+    a = generate_scenario(120, 8, seed=3, route_slack=(1.0, 60.0), **kw)
+    assert a == generate_scenario(120, 8, seed=3, route_slack=(1.0, 60.0), **kw)
+    # layout, demand, depot and fleet are the scenario's without the option: only deadlines move
+    for field in ("task_xy", "demand", "depot", "capacity"):
+        assert np.array_equal(getattr(a, field), getattr(plain, field)), field
+    done = plan_completion_times(a.depot, a.task_xy, a.demand, 8, a.capacity, a.range, a.speed)
+    assert np.isfinite(done).all() and (done > 0).all()
+    slack = a.deadline - done
+    assert (slack >= 1.0).all() and (slack <= 60.0).all()
+    # the greedy plan itself completes every task under the rules, with a second of slack
+    assert run_episode(a, _Nearest(), seed=0).completion_rate == 1.0
+    # neighbours are served one after another: alike deadlines (the plain draw: none)
+    assert _neighbour_deadline_correlation(a) > 0.6 > 0.3 > _neighbour_deadline_correlation(plain)
+    # a task no robot can reach and get home from keeps its plain deadline
+    short = generate_scenario(60, 3, seed=1, range=0.8, route_slack=(0.0, 10.0))
+    base = generate_scenario(60, 3, seed=1, range=0.8)
+    far = 2 * np.linalg.norm(short.task_xy - short.depot, axis=1) > 0.8
+    assert far.any() and np.array_equal(short.deadline[far], base.deadline[far])
+    assert not np.array_equal(short.deadline[~far], base.deadline[~far])
+    with pytest.raises(ValueError, match="route_slack"):
+        generate_scenario(5, 1, route_slack=(10.0, 5.0))
+
+
+def test_the_plan_splits_a_task_larger_than_a_payload():
+    # one task of demand 10, robots of capacity 4: three deliveries, two robots, two trips
+    done = plan_completion_times(
+        np.zeros(2), np.array([[0.3, 0.4]]), np.array([10]), 2, 4, 4.0, 0.01
+    )
+    # robots 0 and 1 arrive at 50 s (4 + 4 units), robot 0 is back at the depot at 100 s and
+    # delivers the last 2 units at 150 s
+    assert done == pytest.approx([150.0])
+    # out of range: never
+    assert (
+        plan_completion_times(np.zeros(2), np.array([[3.0, 4.0]]), np.array([1]), 1, 6, 4.0, 0.01)[
+            0
+        ]
+        == np.inf
+    )
 
 
 def test_file_round_trip(tmp_path):

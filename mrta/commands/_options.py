@@ -158,6 +158,15 @@ def add_generator_options(parser: argparse.ArgumentParser) -> None:
         "(default 1: deadlines independent of the layout)",
     )
     g.add_argument(
+        "--route-slack",
+        type=nonnegative_float,
+        nargs=2,
+        default=None,
+        metavar=("LOW", "HIGH"),
+        help="deadlines laid along a greedy plan of the fleet: the time it completes a task "
+        "plus a slack uniform in [LOW, HIGH] s (default: --deadline's uniform draw)",
+    )
+    g.add_argument(
         "--problem",
         default="collective-transport",
         metavar="NAME",
@@ -228,6 +237,8 @@ def generator_kwargs(args: argparse.Namespace) -> dict[str, Any]:
         kwargs["cluster_spread"] = args.cluster_spread
     if getattr(args, "cluster_deadline_width", 1.0) != 1.0:
         kwargs["cluster_deadline_width"] = args.cluster_deadline_width
+    if getattr(args, "route_slack", None) is not None:
+        kwargs["route_slack"] = tuple(args.route_slack)
     if getattr(args, "release_fraction", 0.0):
         kwargs["release_fraction"] = args.release_fraction
         kwargs["release_window"] = tuple(args.release_window)
