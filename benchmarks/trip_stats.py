@@ -10,12 +10,21 @@ never the benchmark's test seeds 0..99) and reads the traces (docs/formats.md):
 - *delivered per trip*: the mean demand a task trip carries (units);
 - *depot returns*: decisions that send a robot from a task back to the depot;
 - *waits*: depot decisions taken at the depot (docs/problem.md, 1.4: the robot waits for the
-  next event), per episode.
+  next event), per episode;
+- *tasks per tour*: the tasks a robot visits between leaving the depot and coming back;
+- *hop / side*: the mean distance from one task of a tour to the next, over the side of the
+  box holding the depot and the tasks (how far a robot strays between deliveries; a robot
+  that works through a cluster makes short hops).
+
+``--files DIR ...`` plays every scenario file of each folder instead (standard instances
+imported with ``mrta import vrplib``, or held-out files of ``mrta generate``), one group a
+folder.
 
 It prints one Markdown table (mean per episode over the scenarios) and, with ``--out``, writes
 every episode's row to a CSV file.
 
     python benchmarks/trip_stats.py --sizes 250x60 500x120 --count 5 --allocators capam bigmrta
+    python benchmarks/trip_stats.py --files results/imported/imp1000 --allocators capam bigmrta
 """
 
 from __future__ import annotations
@@ -29,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from mrta import Allocator, generate_scenario
+from mrta import Allocator, Scenario, generate_scenario
 from mrta.commands._options import (
     add_option_argument,
     group_plugin_options,
@@ -38,34 +47,60 @@ from mrta.commands._options import (
     typed_plugin_options,
 )
 from mrta.progress import Progress, progress
+from mrta.scenario import load_scenarios
 
 #: The first scenario seed (the validation seeds of `mrta analyze validate`).
 FIRST_SEED = 10_000
 #: The columns of one episode's statistics, in the table's order.
-COLUMNS = ("completion", "task_trips", "task_leg_s", "delivered_per_trip", "returns", "waits")
+COLUMNS = (
+    "completion",
+    "task_trips",
+    "task_leg_s",
+    "delivered_per_trip",
+    "returns",
+    "waits",
+    "tasks_per_tour",
+    "hop_per_side",
+)
 
 
-def trip_stats(decisions: Iterable[Mapping[str, Any]]) -> dict[str, float]:
+def trip_stats(decisions: Iterable[Mapping[str, Any]], nodes: np.ndarray) -> dict[str, float]:
     """One episode's statistics from its trace records (``time``, ``robot``, ``action``,
     ``delivered``, ``arrival``; every robot starts at the depot, node 0).
 
-    Returns the :data:`COLUMNS` but ``completion``: counts, the mean task leg in s and the mean
-    delivery per task trip in units of demand (0 for an episode without a task trip).
+    Args:
+        decisions: the trace records.
+        nodes: (N_T + 1, 2) the nodes' coordinates, the depot first (as actions number them).
+
+    Returns the :data:`COLUMNS` but ``completion``: counts, the mean task leg in s, the mean
+    delivery per task trip in units of demand, the mean tasks per tour and the mean hop between
+    a tour's tasks over the box's side (each 0 for an episode without any).
     """
+    side = float(np.max(np.ptp(nodes, axis=0))) or 1.0
     where: dict[int, int] = {}
     legs: list[float] = []
     delivered: list[float] = []
+    hops: list[float] = []
+    tours: list[int] = []  # tasks per tour, in the order the tours start
+    tour: dict[int, int] = {}  # each robot's current tour (an index into ``tours``)
     returns = waits = 0
     for record in decisions:
         robot, action = int(record["robot"]), int(record["action"])
+        here = where.get(robot, 0)
         if action == 0:
-            if where.get(robot, 0) == 0:
+            if here == 0:
                 waits += 1
             else:
                 returns += 1
         else:
             legs.append(float(record["arrival"]) - float(record["time"]))
             delivered.append(float(record["delivered"]))
+            if here == 0:
+                tour[robot] = len(tours)
+                tours.append(0)
+            else:
+                hops.append(float(np.linalg.norm(nodes[action] - nodes[here])) / side)
+            tours[tour[robot]] += 1
         where[robot] = action
     return {
         "task_trips": float(len(legs)),
@@ -73,6 +108,8 @@ def trip_stats(decisions: Iterable[Mapping[str, Any]]) -> dict[str, float]:
         "delivered_per_trip": float(np.mean(delivered)) if delivered else 0.0,
         "returns": float(returns),
         "waits": float(waits),
+        "tasks_per_tour": float(np.mean(tours)) if tours else 0.0,
+        "hop_per_side": float(np.mean(hops)) if hops else 0.0,
     }
 
 
@@ -80,6 +117,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", nargs="+", type=size, default=[size("50x6")], metavar="NTxNR")
     parser.add_argument("--count", type=positive_int, default=5, help="scenarios per size")
+    parser.add_argument(
+        "--files",
+        nargs="+",
+        type=Path,
+        metavar="DIR",
+        help="play each folder's scenario files instead of generated sizes (one group each)",
+    )
     parser.add_argument(
         "--seed",
         type=int,
@@ -103,26 +147,52 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     return args
 
 
+def scenario_groups(args: argparse.Namespace) -> list[tuple[str, list[tuple[int, Scenario]]]]:
+    """(group label, [(episode seed, scenario), ...]) for each size, or each ``--files`` folder."""
+    if args.files:
+        groups = []
+        for folder in args.files:
+            scenarios = load_scenarios(folder)
+            if not scenarios:
+                raise ValueError(f"--files: {folder} holds no scenario file (*.json)")
+            groups.append((folder.name, [(args.seed + k, s) for k, s in enumerate(scenarios)]))
+        return groups
+    return [
+        (
+            g.label,
+            [
+                (args.seed + k, generate_scenario(g.n_tasks, g.n_robots, seed=args.seed + k))
+                for k in range(args.count)
+            ],
+        )
+        for g in args.sizes
+    ]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
+    try:
+        groups = scenario_groups(args)
+    except ValueError as exc:
+        print(f"trip_stats: error: {exc}", file=sys.stderr)
+        return 2
     rows: list[dict[str, Any]] = []
     bar: Progress[Any] = progress(
-        total=len(args.sizes) * args.count * len(args.allocators),
+        total=sum(len(members) for _, members in groups) * len(args.allocators),
         desc="trip stats",
         unit="episode",
         disable=args.no_progress,
     )
     try:
-        for grid_size in args.sizes:
-            for k in range(args.count):
-                seed = args.seed + k
-                scenario = generate_scenario(grid_size.n_tasks, grid_size.n_robots, seed=seed)
+        for label, members in groups:
+            for seed, scenario in members:
+                nodes = np.vstack([scenario.depot, scenario.task_xy])
                 for name in args.allocators:
                     episode = args.players[name].run(scenario, seed=seed)
                     rows.append(
-                        {"size": grid_size.label, "seed": seed, "allocator": name}
+                        {"size": label, "scenario": scenario.name, "seed": seed, "allocator": name}
                         | {"completion": 100.0 * episode.completion_rate}
-                        | trip_stats(episode.decisions)
+                        | trip_stats(episode.decisions, nodes)
                     )
                     bar.update(1)
     finally:
@@ -130,24 +200,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         with open(args.out, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=["size", "seed", "allocator", *COLUMNS])
+            fields = ["size", "scenario", "seed", "allocator", *COLUMNS]
+            writer = csv.DictWriter(f, fieldnames=fields)
             writer.writeheader()
             writer.writerows(rows)
-    print(f"mean per episode over {args.count} scenario(s), seeds {args.seed} + k")
+    if args.files:
+        print("mean per episode over each folder's scenario files")
+    else:
+        print(f"mean per episode over {args.count} scenario(s), seeds {args.seed} + k")
     print()
     print(
-        "| size | allocator | completion % | task trips | task leg, s | delivered per trip "
-        "| depot returns | waits |"
+        "| group | allocator | completion % | task trips | task leg, s | delivered per trip "
+        "| depot returns | waits | tasks per tour | hop / side |"
     )
-    print("|---|---|--:|--:|--:|--:|--:|--:|")
-    for grid_size in args.sizes:
+    print("|---|---|--:|--:|--:|--:|--:|--:|--:|--:|")
+    for label, _ in groups:
         for name in args.allocators:
-            mine = [r for r in rows if r["size"] == grid_size.label and r["allocator"] == name]
+            mine = [r for r in rows if r["size"] == label and r["allocator"] == name]
             mean = {c: float(np.mean([r[c] for r in mine])) for c in COLUMNS}
             print(
-                f"| {grid_size.label} | {name} | {mean['completion']:.1f} | "
+                f"| {label} | {name} | {mean['completion']:.1f} | "
                 f"{mean['task_trips']:.1f} | {mean['task_leg_s']:.1f} | "
-                f"{mean['delivered_per_trip']:.2f} | {mean['returns']:.1f} | {mean['waits']:.1f} |"
+                f"{mean['delivered_per_trip']:.2f} | {mean['returns']:.1f} | {mean['waits']:.1f} | "
+                f"{mean['tasks_per_tour']:.2f} | {mean['hop_per_side']:.3f} |"
             )
     return 0
 

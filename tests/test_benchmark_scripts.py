@@ -7,6 +7,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -206,14 +207,28 @@ def test_trip_stats_counts_trips_returns_and_waits_from_a_trace():
         {"time": 40.0, "robot": 0, "action": 0, "delivered": 0, "arrival": 60.0},  # a return
         {"time": 60.0, "robot": 0, "action": 0, "delivered": 0, "arrival": 60.0},  # a wait
     ]
-    assert bench.trip_stats(trace) == {
+    # nodes 0..5: the depot at the origin, the box's side 10; task 3 to task 5 is 5 apart
+    nodes = np.array([[0, 0], [10, 0], [0, 10], [3, 0], [9, 9], [0, 4]], dtype=float)
+    assert bench.trip_stats(trace, nodes) == {
         "task_trips": 2.0,
         "task_leg_s": 20.0,
         "delivered_per_trip": 3.0,
         "returns": 1.0,
         "waits": 2.0,
+        "tasks_per_tour": 2.0,
+        "hop_per_side": 0.5,
     }
-    assert bench.trip_stats([])["task_leg_s"] == 0.0
+    # two robots' tours interleaved: each counts its own tasks
+    mixed = [
+        {"time": 0.0, "robot": 0, "action": 1, "delivered": 1, "arrival": 1.0},
+        {"time": 0.0, "robot": 1, "action": 2, "delivered": 1, "arrival": 1.0},
+        {"time": 1.0, "robot": 0, "action": 4, "delivered": 1, "arrival": 2.0},
+        {"time": 1.0, "robot": 1, "action": 0, "delivered": 0, "arrival": 2.0},
+        {"time": 2.0, "robot": 0, "action": 3, "delivered": 1, "arrival": 3.0},
+    ]
+    assert bench.trip_stats(mixed, nodes)["tasks_per_tour"] == 2.0  # tours of 3 and 1 tasks
+    assert bench.trip_stats([], nodes)["task_leg_s"] == 0.0
+    assert bench.trip_stats([], nodes)["hop_per_side"] == 0.0
 
 
 def test_trip_stats_plays_each_allocator_on_the_same_scenarios(tmp_path, capsys):
@@ -237,6 +252,29 @@ def test_trip_stats_plays_each_allocator_on_the_same_scenarios(tmp_path, capsys)
     assert float(rows[2]["task_trips"]) == trips > 0
     assert float(rows[2]["completion"]) == 100.0 * episode.completion_rate
     assert "| 20x3 | bigmrta |" in printed and "| 20x3 | feasrnd |" in printed
+
+
+def test_trip_stats_plays_the_scenario_files_of_each_folder(tmp_path, capsys):
+    from mrta import Allocator, generate_scenario
+
+    bench = load("trip_stats")
+    folder = tmp_path / "held-out"
+    folder.mkdir()
+    for k in range(2):
+        generate_scenario(20, 3, seed=500 + k, name=f"s{k}").save(folder / f"s{k}.json")
+    out = tmp_path / "trips.csv"
+    argv = ["--files", str(folder), "--allocators", "bigmrta", "--no-progress", "--out", str(out)]
+    assert bench.main(argv) == 0
+    with open(out, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["size"], r["scenario"]) for r in rows] == [("held-out", "s0"), ("held-out", "s1")]
+    episode = Allocator("bigmrta").run(generate_scenario(20, 3, seed=501), seed=10001)
+    assert float(rows[1]["completion"]) == 100.0 * episode.completion_rate
+    assert "| held-out | bigmrta |" in capsys.readouterr().out
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert bench.main(["--files", str(empty), "--allocators", "bigmrta"]) == 2
+    assert "holds no scenario file" in capsys.readouterr().err
 
 
 def test_trip_stats_refuses_test_seeds_and_unknown_allocators():
