@@ -633,7 +633,8 @@ def generate_scenario(
             values["speed"],
         )
         slack = streams[6].uniform(route_slack[0], route_slack[1], size=n_tasks)
-        task_deadline = np.where(np.isfinite(done), done + slack, task_deadline)
+        laid = np.maximum(done + slack, np.finfo(np.float64).tiny)  # > 0 at the depot too
+        task_deadline = np.where(np.isfinite(done), laid, task_deadline)
     if release_fraction:
         chosen = streams[3].random(n_tasks) < release_fraction
         u = streams[3].random(n_tasks)
