@@ -915,6 +915,44 @@ def test_fine_tuning_refuses_what_does_not_fit(tmp_path: Path) -> None:
     assert shipped.init_from.endswith("default.pt") and shipped.observation == "v1"
 
 
+def test_the_warm_start_records_the_units_the_run_trains_in(tmp_path: Path) -> None:
+    # --units scenario --init-from-expert: the expert's states are recorded mapped, exactly as
+    # the batched envs write them and the plugin reads them (not in the paper's raw scales)
+    from mrta.nn.inputs import from_state
+
+    generator = {"area": 40.0, "speed": 0.4, "range": 160.0}
+    env = TrainingEnv(12, 3, observation="v0", units="scenario", generator=generator)
+    plain = TrainingEnv(12, 3, observation="v0", generator=generator)
+    obs, _ = env.reset(seed=3)
+    raw, _ = plain.reset(seed=3)
+    expert = Allocator("bigmrta")
+    for _ in range(8):
+        state = env.state
+        x = from_state(state, observation="v0", units="scenario")
+        n_t, n_r = state.n_tasks, state.n_robots
+        assert np.array_equal(obs["task_features"][:n_t], x.task_features[0].numpy())
+        assert np.array_equal(obs["robot_features"][:n_r], x.robot_features[0].numpy())
+        assert np.array_equal(obs["time"], x.time[0].numpy())
+        assert np.array_equal(obs["depot"], x.depot[0].numpy())
+        assert not np.array_equal(obs["task_features"], raw["task_features"])
+        assert np.array_equal(obs["action_mask"], raw["action_mask"])
+        action = expert.decide(state, state.robot)
+        obs, _, done, _, _ = env.step(action)
+        raw, _, _, _, _ = plain.step(action)
+        if done:
+            break
+    data = collect_expert_states(12, 3, 2, seed=3, generator=generator, units="scenario")
+    env.reset(seed=3)  # the first expert episode's scenario (seed + 0)
+    first = from_state(env.state, observation="v0", units="scenario")
+    assert np.array_equal(
+        data.observations[0]["task_features"][: env.state.n_tasks], first.task_features[0].numpy()
+    )
+    with pytest.raises(ValueError, match="units: 'scenario'"):
+        TrainingEnv(5, 2, observation="v1", units="scenario")
+    with pytest.raises(ValueError, match="units: 'km'"):
+        TrainingEnv(5, 2, units="km")
+
+
 def test_scenario_units_train_on_what_the_plugin_reads_and_play_that_way(tmp_path: Path) -> None:
     # --units scenario: the batched envs write the v0 observation mapped into the paper's
     # scales exactly as a plugin's units="scenario" reads it (mrta.nn.inputs.from_state), and a

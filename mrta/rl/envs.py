@@ -30,6 +30,7 @@ from gymnasium import spaces
 
 from mrta import plugins
 from mrta.env import CollectiveTransportEnv, observation_space
+from mrta.features import TIME_SCALE, UNITS, map_units_v0, robot_features, task_features
 from mrta.interfaces import DEPOT, Matcher, TransportState
 from mrta.rl.learned import ACTION_KINDS
 from mrta.scenario import Scenario
@@ -64,6 +65,9 @@ class TrainingEnv(gym.Env):
         observation: ``"v0"`` (default) or ``"v1"`` (docs/env.md).
         mix: draw each episode's scenario from this :class:`mrta.rl.mix.ScenarioMix`
             instead (padded to its largest size).
+        units: ``"paper"`` (default) or ``"scenario"`` (observation v0 only): every
+            observation mapped into the paper's scales, as a plugin's ``units="scenario"``
+            reads it and as :class:`mrta.rl.vecenv.BatchedEnv` writes it (docs/env.md).
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 - Gymnasium's own attribute
@@ -78,9 +82,16 @@ class TrainingEnv(gym.Env):
         matcher: str = "hungarian",
         observation: str = "v0",
         mix: Any = None,
+        units: str = "paper",
     ) -> None:
         if action not in ACTIONS:
             raise ValueError(f"action: {action!r} must be one of {', '.join(ACTIONS)}")
+        if units not in UNITS or (units != "paper" and observation != "v0"):
+            raise ValueError(
+                f"units: {units!r} must be one of {', '.join(UNITS)} ('scenario' maps a v0 "
+                f"observation; this env writes {observation})"
+            )
+        self.units = units
         if mix is not None:
             n_tasks, n_robots = mix.max_tasks, mix.max_robots
         self.env = CollectiveTransportEnv(
@@ -134,7 +145,15 @@ class TrainingEnv(gym.Env):
             return obs
         for key in DROPPED_KEYS:
             obs.pop(key, None)
-        obs["depot"] = np.asarray(self.state.depot, dtype=np.float32).copy()
+        state = self.state
+        obs["depot"] = np.asarray(state.depot, dtype=np.float32).copy()
+        if self.units == "scenario":  # the same arithmetic as BatchedEnv's (vecenv._write_v0)
+            task, robot = task_features(state), robot_features(state)
+            length, scale = map_units_v0(state, task, robot)
+            obs["task_features"][: state.n_tasks] = task
+            obs["robot_features"][: state.n_robots] = robot
+            obs["time"][0] = state.time / TIME_SCALE * scale
+            obs["depot"] *= np.float32(length)
         return obs
 
     def observation(self) -> dict[str, np.ndarray]:

@@ -189,11 +189,14 @@ def collect_expert_states(
     observation: str = "v0",
     mix: Any = None,
     teacher: Allocator | None = None,
+    units: str = "paper",
 ) -> ExpertData:
     """Play ``episodes`` BiG-MRTA episodes on generated scenarios (seeded) and record them.
 
     ``observation``: the training observation recorded (docs/env.md); ``mix``: draw the
-    scenarios from this :class:`mrta.rl.mix.ScenarioMix` instead of the size and generator.
+    scenarios from this :class:`mrta.rl.mix.ScenarioMix` instead of the size and generator;
+    ``units``: ``"scenario"`` records v0 observations mapped into the paper's scales, as a run
+    with ``--units scenario`` trains on them (:class:`mrta.rl.envs.TrainingEnv`).
 
     ``teacher``: play and record this allocator's decisions instead (e.g.
     ``Allocator("rollout")``, reset at every episode with a generator seeded by the episode's
@@ -205,7 +208,13 @@ def collect_expert_states(
     if episodes < 2:
         raise ValueError(f"episodes: {episodes} must be >= 2 (one is held out)")
     env = TrainingEnv(
-        n_tasks, n_robots, action="task", generator=generator, observation=observation, mix=mix
+        n_tasks,
+        n_robots,
+        action="task",
+        generator=generator,
+        observation=observation,
+        mix=mix,
+        units=units,
     )
     expert = Allocator("bigmrta", check=False)
     expert_matcher = expert.matcher

@@ -1361,6 +1361,7 @@ def _warm_start(
         observation=config.observation or "v1",
         mix=config.scenario_mix(),
         teacher=teacher,
+        units=config.units,
     )
     log(f"warm start: {len(data)} decision states in {time.perf_counter() - t0:.1f} s; fitting")
     report = warm_start(
