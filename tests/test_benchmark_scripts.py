@@ -414,3 +414,43 @@ def test_validation_pair_compares_two_checkpoints_on_the_scenarios_all_three_pla
     assert "2 checkpoints match 'step'" in capsys.readouterr().err
     assert bench.main([str(path), "--candidate", "200", "--against", "200"]) == 2
     assert "both name run/step-200.pt" in capsys.readouterr().err
+
+
+def test_anchored_distil_fits_both_parts_and_keeps_the_metadata(tmp_path, capsys):
+    import json
+
+    import torch
+
+    from mrta.rl.checkpoint import load_checkpoint, trained_units
+
+    bench = load("anchored_distil")
+    source = Path("plugins/capam/models/default.pt")
+    mix = {"entries": [{"n_tasks": 8, "n_robots": 2, "weight": 1, "name": "tiny"}]}
+    (tmp_path / "teach.json").write_text(json.dumps(mix))
+    (tmp_path / "keep.json").write_text(json.dumps(mix))
+    out = tmp_path / "anchored.pt"
+    argv = [str(source), "--teach", str(tmp_path / "teach.json"), "--keep"]
+    argv += [str(tmp_path / "keep.json"), "--teach-episodes", "3", "--keep-episodes", "2"]
+    argv += ["--epochs", "1", "--threads", "1", "--out", str(out)]
+    assert bench.main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "states of the model's own" in printed and f"wrote {out}" in printed
+    before, after = load_checkpoint(source, "capam"), load_checkpoint(out, "capam")
+    assert after.arch == before.arch and trained_units(after) == trained_units(before)
+    assert after.training["anchored_distil"]["teach_episodes"] == 3
+    assert any(not torch.equal(before.weights[k], after.weights[k]) for k in before.weights)
+    # the parts' episodes stay apart: three taught after two kept
+    parts = [
+        bench.ExpertData([], np.zeros(2, int), [], np.zeros(2, np.float32), np.array([0, 1]), []),
+        bench.ExpertData(
+            [], np.zeros(3, int), [], np.zeros(3, np.float32), np.array([0, 0, 2]), []
+        ),
+    ]
+    assert bench.concatenate(parts, "t").episode.tolist() == [0, 1, 2, 2, 4]
+    with pytest.raises(SystemExit):
+        bench.main([*argv[:-1], str(out)])  # --out exists: refused, nothing overwritten
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    argv[2] = str(bad)
+    assert bench.main([*argv[:-1], str(tmp_path / "other.pt")]) == 2
+    assert "must be an object with a list of entries" in capsys.readouterr().err
