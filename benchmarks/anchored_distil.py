@@ -28,6 +28,7 @@ import torch
 
 from mrta import Allocator
 from mrta.commands._options import positive_int
+from mrta.interfaces import DEPOT
 from mrta.rl.checkpoint import Checkpoint, load_network, save_checkpoint, trained_units
 from mrta.rl.expert import ExpertData, collect_expert_states, warm_start
 from mrta.rl.mix import ScenarioMix
@@ -68,6 +69,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--keep-episodes", type=positive_int, default=120)
     parser.add_argument("--epochs", type=positive_int, default=8)
     parser.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (1e-4)")
+    parser.add_argument(
+        "--drop-depot",
+        action="store_true",
+        help="leave out the teacher's depot choices (a matching's robot left without a task "
+        "waits; a policy that imitates it may send every robot home at once)",
+    )
     parser.add_argument("--seed", type=int, default=13)
     parser.add_argument("--threads", type=positive_int, default=2)
     parser.add_argument("--out", type=Path, required=True, help="the checkpoint written")
@@ -101,6 +108,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     taught = collect_expert_states(
         episodes=args.teach_episodes, seed=seed + 7919, mix=teach, teacher=teacher, units=units
     )
+    if args.drop_depot:
+        taught = taught.subset(np.flatnonzero(taught.actions != DEPOT))
     print(f"{len(kept)} states of the model's own, {len(taught)} of {args.teacher}'s")
     data = concatenate([kept, taught], f"{args.teacher} on {args.teach}, own on {args.keep}")
     report = warm_start(
@@ -118,6 +127,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "epochs": args.epochs,
         "lr": args.lr,
         "seed": args.seed,
+        "drop_depot": args.drop_depot,
         "agreement": report["agreement"],
     }
     out = Checkpoint(

@@ -426,7 +426,12 @@ def test_anchored_distil_fits_both_parts_and_keeps_the_metadata(tmp_path, capsys
     bench = load("anchored_distil")
     source = Path("plugins/capam/models/default.pt")
     mix = {"entries": [{"n_tasks": 8, "n_robots": 2, "weight": 1, "name": "tiny"}]}
-    (tmp_path / "teach.json").write_text(json.dumps(mix))
+    # deadlines along routes: BiG-MRTA's matching leaves a robot without a task at times (it
+    # waits at the depot: a depot choice of the teacher)
+    routes = {"area": 500.0, "speed": 1.0, "capacity": 200, "range": 3500.0}
+    routes |= {"demand": [10, 26], "route_slack": [0.0, 700.0], "clusters": 3}
+    taught_mix = {"entries": [{"n_tasks": 12, "n_robots": 3, "weight": 1, "generator": routes}]}
+    (tmp_path / "teach.json").write_text(json.dumps(taught_mix))
     (tmp_path / "keep.json").write_text(json.dumps(mix))
     out = tmp_path / "anchored.pt"
     argv = [str(source), "--teach", str(tmp_path / "teach.json"), "--keep"]
@@ -438,6 +443,7 @@ def test_anchored_distil_fits_both_parts_and_keeps_the_metadata(tmp_path, capsys
     before, after = load_checkpoint(source, "capam"), load_checkpoint(out, "capam")
     assert after.arch == before.arch and trained_units(after) == trained_units(before)
     assert after.training["anchored_distil"]["teach_episodes"] == 3
+    assert after.training["anchored_distil"]["drop_depot"] is False
     assert any(not torch.equal(before.weights[k], after.weights[k]) for k in before.weights)
     # the parts' episodes stay apart: three taught after two kept
     parts = [
@@ -447,6 +453,13 @@ def test_anchored_distil_fits_both_parts_and_keeps_the_metadata(tmp_path, capsys
         ),
     ]
     assert bench.concatenate(parts, "t").episode.tolist() == [0, 1, 2, 2, 4]
+    # --drop-depot: the teacher's depot choices are left out of the fit
+    dropped = tmp_path / "dropped.pt"
+    assert bench.main([*argv[:-1], str(dropped), "--drop-depot"]) == 0
+    assert load_checkpoint(dropped, "capam").training["anchored_distil"]["drop_depot"] is True
+    taught = int(printed.split(" of bigmrta's")[0].rsplit(" ", 1)[1])
+    printed = capsys.readouterr().out
+    assert int(printed.split(" of bigmrta's")[0].rsplit(" ", 1)[1]) < taught
     with pytest.raises(SystemExit):
         bench.main([*argv[:-1], str(out)])  # --out exists: refused, nothing overwritten
     bad = tmp_path / "bad.json"
