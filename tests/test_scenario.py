@@ -157,6 +157,12 @@ def test_the_plan_splits_a_task_larger_than_a_payload():
     )
 
 
+def test_a_plan_past_the_largest_time_keeps_the_plain_deadlines():
+    # speed 1e-10 km/s: every arrival is after 1e9 s, the largest time a scenario holds
+    slow = generate_scenario(5, 1, seed=0, speed=1e-10, route_slack=(0.0, 1.0))
+    assert np.array_equal(slow.deadline, generate_scenario(5, 1, seed=0, speed=1e-10).deadline)
+
+
 def test_file_round_trip(tmp_path):
     s = generate_scenario(30, 5, seed=3)
     path = s.save(tmp_path / "s.json")
