@@ -386,3 +386,59 @@ def test_capam_matched_plays_the_model_it_was_validated_with() -> None:
     policy = CapAMPolicy().net.state_dict()
     default = load_checkpoint(shipped["default"]).weights
     assert all(torch.equal(policy[k], default[k]) for k in default)
+
+
+def test_the_distance_prior_favours_near_tasks_in_any_units() -> None:
+    # distance_prior=g: the task logits get -g log(d / mean d) over the decider's feasible
+    # tasks (a learned gain starting at g). At g = 0 the network decides exactly as without;
+    # a larger gain moves probability to nearer tasks; the bias is the same in any units;
+    # every robot's row of the matched pass is its own decision.
+    from mrta_plugins.capam.network import distance_bias
+
+    torch.manual_seed(3)
+    plain = CapAMNet(hidden=16, heads=4).eval()
+    assert "distance_prior" not in plain.arch and "distance_gain" not in plain.state_dict()
+    near = CapAMNet(hidden=16, heads=4, distance_prior=0.0).eval()
+    assert near.arch["distance_prior"] == 0.0
+    missing = near.load_state_dict(plain.state_dict(), strict=False).missing_keys
+    assert missing == ["distance_gain"]
+    for state, robot in random_states(40, 6, 6, seed=21):
+        x = from_state(state, robot)
+        with torch.no_grad():
+            base, _ = plain(x)
+            assert torch.equal(near(x)[0], base)  # g = 0: bit for bit
+            near.distance_gain.fill_(3.0)
+            tilted, _ = near(x)
+            near.distance_gain.fill_(0.0)
+        feasible = np.flatnonzero(state.feasible[robot])
+        if feasible.size < 2:
+            continue
+        d = state.dist[state.robot_node[robot], feasible + 1]
+        closest, farthest = feasible[np.argmin(d)] + 1, feasible[np.argmax(d)] + 1
+        gap = (tilted[0, closest] - tilted[0, farthest]) - (base[0, closest] - base[0, farthest])
+        assert gap > 0
+        assert torch.isneginf(tilted[0, 1:][~torch.tensor(state.feasible[robot])]).all()
+    xy, robot_xy = torch.rand(3, 9, 2), torch.rand(3, 2)
+    feasible = torch.rand(3, 9) < 0.7
+    gain = torch.tensor(2.0)
+    bias = distance_bias(robot_xy, xy, feasible, gain)
+    scaled = distance_bias(250.0 * robot_xy, 250.0 * xy, feasible, gain)
+    assert torch.allclose(scaled, bias, atol=1e-5)  # float32 rounding apart
+    everywhere = torch.ones(4, dtype=torch.bool)
+    at_robot = distance_bias(torch.zeros(2), torch.zeros(4, 2), everywhere, gain)
+    assert torch.equal(at_robot, torch.zeros(4))  # every task where the robot is: no bias
+    with torch.no_grad():
+        near.distance_gain.fill_(2.0)
+    incentive, policy = CapAMIncentive(network=near), CapAMPolicy(network=near)
+    for state, _ in random_states(40, 6, 3, seed=22):
+        every = incentive.log_probs(state)
+        for robot in range(state.n_robots):
+            own = policy.log_probs(state, robot)
+            finite = np.isfinite(own)
+            assert np.allclose(every[robot, finite], own[finite], atol=1e-5)
+    logp, _ = near.train()(from_state(*next(random_states(30, 4, 1, seed=23))))
+    logp[torch.isfinite(logp)].sum().backward()
+    assert near.distance_gain.grad is not None and near.distance_gain.grad != 0
+    for bad in (-1.0, 101.0, True, "2"):
+        with pytest.raises(ValueError, match="distance_prior"):
+            CapAMNet(hidden=16, heads=4, distance_prior=bad)  # type: ignore[arg-type]

@@ -862,6 +862,28 @@ def test_a_run_fine_tunes_from_a_trained_models_weights(tmp_path: Path, capsys) 
     assert load_checkpoint(tmp_path / "e" / "model.pt").arch == source.arch
 
 
+def test_a_distance_prior_is_grafted_onto_a_trained_model(tmp_path: Path, capsys) -> None:
+    # --init-from with --arch distance_prior=G: the trained weights, plus the prior's gain as a
+    # fresh network starts it (G); an architecture key that adds no graftable weight is
+    # still refused, naming it.
+    first = training.train(tiny_config("capam", tmp_path / "a", steps=32), progress=False)
+    source = load_checkpoint(first.model_path)
+    argv = ["train", "capam", "--init-from", str(first.model_path), "--tasks", "15"]
+    argv += ["--robots", "3", "--steps", "32", "--n-envs", "2", "--n-steps", "32", "--lr", "1e-12"]
+    argv += ["--batch-size", "32", "--epochs", "1", "--threads", "1", "--no-progress"]
+    assert main([*argv, "--arch", "distance_prior=2.5", "--out", str(tmp_path / "b")]) == 0
+    after = load_checkpoint(tmp_path / "b" / "model.pt")
+    assert after.arch == {**source.arch, "distance_prior": 2.5}
+    assert float(after.weights["distance_gain"]) == pytest.approx(2.5, abs=1e-6)
+    for key, tensor in source.weights.items():
+        assert torch.allclose(after.weights[key], tensor, atol=1e-8), key
+    assert main([*argv, "--arch", "prior=expert", "--out", str(tmp_path / "c")]) == 2
+    assert "without 'prior' in its architecture" in capsys.readouterr().err
+    assert main([*argv, "--arch", "distance_prior=-1", "--out", str(tmp_path / "d")]) == 2
+    assert "distance_prior = -1" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists() and not (tmp_path / "d").exists()
+
+
 def test_a_teacher_is_distilled_into_a_trained_models_weights(tmp_path: Path) -> None:
     # --init-from with --init-from-expert and a teacher: the warm start fits the trained
     # model's weights (not fresh ones) on the teacher's decisions. With a vanishing learning

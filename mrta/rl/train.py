@@ -1082,7 +1082,9 @@ def init_checkpoint(config: TrainConfig) -> Checkpoint:
 
     ``init_from`` is a checkpoint file, a run folder (its ``model.pt``) or the name of a model
     shipped with the learned model's plugin (``"default"``); the file must hold
-    ``config.model``.
+    ``config.model``. An architecture key the checkpoint lacks is refused, unless the network
+    lists it in ``GRAFTS`` (key -> the weights it adds, such as CapAM's ``distance_prior``):
+    those weights are added to the trained ones as a fresh network starts them.
     """
     from mrta.rl.checkpoint import resolve_checkpoint
 
@@ -1090,17 +1092,27 @@ def init_checkpoint(config: TrainConfig) -> Checkpoint:
     package = getattr(learned.network, "__module__", "").rpartition(".")[0] or None
     path = resolve_checkpoint(config.model, config.init_from, package)
     checkpoint = load_checkpoint(path, config.model)
+    grafts: dict[str, tuple[str, ...]] = getattr(learned.network, "GRAFTS", {})
     for key, value in config.arch.items():
         if key in checkpoint.arch and checkpoint.arch[key] != value:
             raise ValueError(
                 f"init_from: {path} holds a network with {key} = {checkpoint.arch[key]!r}, "
                 f"the run asks for {value!r} (leave it out to fine-tune that network)"
             )
-        if key not in checkpoint.arch:
+        if key not in checkpoint.arch and key not in grafts:
             raise ValueError(
                 f"init_from: {path} holds a network without {key!r} in its architecture "
                 f"({', '.join(sorted(checkpoint.arch))}): leave {key} out to fine-tune it"
             )
+    added = {k: v for k, v in config.arch.items() if k not in checkpoint.arch}
+    if added:  # grafted onto the trained network, their weights as a fresh network starts them
+        arch = {**checkpoint.arch, **added}
+        check_weights_fit(learned.network, checkpoint.arch, checkpoint.weights, str(path))
+        fresh = learned.network(**arch).state_dict()
+        for key in added:
+            for name in grafts[key]:
+                checkpoint.weights[name] = fresh[name].detach().clone()
+        checkpoint.arch = arch
     if config.observation is not None and config.observation != checkpoint.observation:
         raise ValueError(
             f"init_from: {path} reads observation {checkpoint.observation!r}, the run asks "

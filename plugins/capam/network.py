@@ -20,7 +20,7 @@ PPO learns corrections (docs/learned.md, "The expert prior").
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import torch
 from torch import nn
@@ -46,6 +46,31 @@ ARCH_LIMITS = {
 }
 #: The initial gain g of the expert prior: the expert's action starts at sigmoid(2) = 0.88.
 PRIOR_GAIN = 2.0
+#: The largest initial gain of the distance prior (``distance_prior``).
+MAX_DISTANCE_PRIOR = 100.0
+
+
+def distance_bias(
+    robot_xy: torch.Tensor, task_xy: torch.Tensor, feasible: torch.Tensor, gain: torch.Tensor
+) -> torch.Tensor:
+    """The distance prior on the task logits: -gain * log(d / m), (..., T).
+
+    d is each task's distance from the deciding robot's destination, m the mean d over the
+    robot's feasible tasks: a task at the mean distance gets 0 (as the depot always does),
+    a nearer one more, a farther one less. The ratio makes it independent of the units: a
+    scenario scaled by any factor gets the same bias.
+
+    Args:
+        robot_xy: (..., 2) the deciding robots' destinations, any length unit.
+        task_xy: (..., T, 2) the tasks' locations, the same unit.
+        feasible: (..., T) bool, the robots' feasible tasks (m is their mean).
+        gain: () the gain.
+    """
+    d = torch.linalg.vector_norm(task_xy - robot_xy.unsqueeze(-2), dim=-1)
+    f = feasible.to(d.dtype)
+    m = (d * f).sum(-1, keepdim=True) / f.sum(-1, keepdim=True).clamp_min(1.0)
+    tiny = 1e-12  # 0 / 0 (every feasible task at the robot) reads as the mean: no bias
+    return -gain * torch.log((d + 1e-3 * m + tiny) / (m * (1.0 + 1e-3) + tiny))
 
 
 class CapAMTasks(NamedTuple):
@@ -69,9 +94,17 @@ class CapAMNet(nn.Module):
             5 and 8 read v1 (:func:`mrta.features.feature_sizes`).
         prior: "none" (the paper) or "expert" (a bonus on BiG-MRTA's action, starting as the
             expert; observation v1 only).
+        distance_prior: None (the paper) or the initial gain g >= 0 of a distance prior: the
+            task logits get :func:`distance_bias` with a learned gain that starts at g (the
+            weight ``distance_gain``), so that a policy trained on few tasks per trip still
+            keeps to a robot's neighbourhood where tasks are many (docs/training.md, session
+            26). The architecture records the initial gain; the weights hold the learned one.
     """
 
     kind = "capam"
+    #: Architecture keys ``mrta train --init-from`` may add to a trained network, and the
+    #: weights each adds (mrta.rl.train.init_checkpoint).
+    GRAFTS: ClassVar[dict[str, tuple[str, ...]]] = {"distance_prior": ("distance_gain",)}
 
     def __init__(
         self,
@@ -84,6 +117,7 @@ class CapAMNet(nn.Module):
         task_features: int = TASK_FEATURES,
         robot_features: int = ROBOT_FEATURES,
         prior: str = "none",
+        distance_prior: float | None = None,
     ) -> None:
         super().__init__()
         self.arch: dict[str, object] = {
@@ -99,6 +133,19 @@ class CapAMNet(nn.Module):
         check_architecture("capam", self.arch, ARCH_LIMITS, {"clip": (0.0, 1e3)})
         if prior != "none":  # the paper's networks keep their architecture dict as it was
             self.arch["prior"] = prior
+        if distance_prior is not None:
+            if (
+                isinstance(distance_prior, bool)
+                or not isinstance(distance_prior, (int, float))
+                or not 0.0 <= distance_prior <= MAX_DISTANCE_PRIOR
+            ):
+                raise ValueError(
+                    f"capam architecture: distance_prior = {distance_prior!r} must be a number "
+                    f"from 0 to {MAX_DISTANCE_PRIOR:g}"
+                )
+            self.arch["distance_prior"] = float(distance_prior)
+            self.distance_gain = nn.Parameter(torch.tensor(float(distance_prior)))
+        self.distance_prior = distance_prior is not None
         self.prior = prior
         if hidden % heads:
             raise ValueError(
@@ -146,6 +193,10 @@ class CapAMNet(nn.Module):
         logits = self.clip * torch.tanh(scores)
         if self.prior == "expert":
             logits = logits + self._expert_bonus(x, logits.dtype)
+        if self.distance_prior:
+            here = x.robot_features[torch.arange(x.robot.shape[0]), x.robot, :2]
+            bias = self._distance_bias(here, x, x.action_mask[:, 1:])
+            logits = torch.cat([logits[:, :1], logits[:, 1:] + bias.to(logits.dtype)], -1)
         logits = logits.masked_fill(~x.action_mask, -math.inf)
         value = self.value_head(torch.cat([tasks.pooled, context, x.time], -1)).squeeze(-1)
         return torch.log_softmax(logits, -1), value.float()
@@ -177,7 +228,20 @@ class CapAMNet(nn.Module):
             if robots is not None:
                 actions = actions[:, robots]
             logits = logits + self._expert_bonus_robots(actions, mask, logits.dtype)
+        if self.distance_prior:
+            here = x.robot_features[:, robots, :2] if robots is not None else x.robot_features
+            bias = self._distance_bias(here[..., :2], x, feasible)
+            logits = torch.cat([logits[..., :1], logits[..., 1:] + bias.to(logits.dtype)], -1)
         return torch.log_softmax(logits.masked_fill(~mask, -math.inf), -1)
+
+    def _distance_bias(
+        self, robot_xy: torch.Tensor, x: ModelInputs, feasible: torch.Tensor
+    ) -> torch.Tensor:
+        """:func:`distance_bias` of the robots at ``robot_xy`` ((B, 2) or (B, Q, 2)), float32."""
+        task_xy = x.task_features[..., :2].float()
+        if robot_xy.dim() == 3:
+            task_xy = task_xy.unsqueeze(1)
+        return distance_bias(robot_xy.float(), task_xy, feasible, self.distance_gain.float())
 
     def _expert_bonus_robots(
         self, actions: torch.Tensor, mask: torch.Tensor, dtype: torch.dtype
