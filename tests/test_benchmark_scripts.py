@@ -467,3 +467,35 @@ def test_anchored_distil_fits_both_parts_and_keeps_the_metadata(tmp_path, capsys
     argv[2] = str(bad)
     assert bench.main([*argv[:-1], str(tmp_path / "other.pt")]) == 2
     assert "must be an object with a list of entries" in capsys.readouterr().err
+
+
+def test_graft_adds_the_distance_prior_to_a_trained_model(tmp_path, capsys):
+    import torch
+
+    from mrta import Allocator, generate_scenario
+    from mrta.rl.checkpoint import load_checkpoint, trained_units
+
+    bench = load("graft")
+    source = Path("plugins/capam/models/default.pt")
+    out = tmp_path / "grafted.pt"
+    assert bench.main([str(source), "--arch", "distance_prior=3", "--out", str(out)]) == 0
+    assert f"wrote {out}" in capsys.readouterr().out
+    before, after = load_checkpoint(source, "capam"), load_checkpoint(out, "capam")
+    assert after.arch == {**before.arch, "distance_prior": 3}
+    assert float(after.weights["distance_gain"]) == 3.0 and after.resume is None
+    assert all(torch.equal(before.weights[k], after.weights[k]) for k in before.weights)
+    assert trained_units(after) == trained_units(before)
+    assert after.training["graft"] == {"from": str(source), "arch": {"distance_prior": 3}}
+    scenario = generate_scenario(30, 4, seed=2)
+    assert 0 < Allocator("capam", checkpoint=str(out)).run(scenario).completion_rate <= 1
+    # refused, naming what: a key that cannot be grafted, one already there, a bad value
+    for arch, message in [
+        ("prior=expert", "'prior' cannot be added"),
+        ("hidden=64", "hidden = 128 already"),
+        ("distance_prior=-2", "distance_prior = -2"),
+    ]:
+        bad = tmp_path / "bad.pt"
+        assert bench.main([str(source), "--arch", arch, "--out", str(bad)]) == 2
+        assert message in capsys.readouterr().err and not bad.exists()
+    with pytest.raises(SystemExit):
+        bench.main([str(source), "--arch", "distance_prior=1", "--out", str(out)])  # exists

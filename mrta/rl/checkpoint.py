@@ -38,7 +38,7 @@ import os
 import pickle
 import re
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from itertools import chain
 from pathlib import Path
@@ -275,6 +275,38 @@ def check_weights_fit(
                 f"{tensor.dtype}, the architecture needs "
                 f"{tuple(expected[key].shape)} {expected[key].dtype}: incompatible"
             )
+
+
+def graft(
+    checkpoint: Checkpoint,
+    network: Callable[..., nn.Module],
+    added: dict[str, Any],
+    source: str = "checkpoint",
+) -> Checkpoint:
+    """``checkpoint`` with architecture keys ``added`` grafted on: the trained weights, plus
+    the weights those keys add as a fresh ``network(**arch)`` starts them.
+
+    Only keys the network lists in its ``GRAFTS`` (key -> the weight names it adds) can be
+    grafted, such as CapAM's ``distance_prior`` (docs/learned.md); ValueError otherwise, or
+    when a key is there already or the weights do not fit.
+    """
+    grafts: dict[str, tuple[str, ...]] = getattr(network, "GRAFTS", {})
+    for key in added:
+        if key in checkpoint.arch:
+            raise ValueError(f"{source}: its network has {key} = {checkpoint.arch[key]!r} already")
+        if key not in grafts:
+            raise ValueError(
+                f"{source}: {key!r} cannot be added to a trained network "
+                f"(graftable: {', '.join(sorted(grafts)) or 'none'})"
+            )
+    check_weights_fit(network, checkpoint.arch, checkpoint.weights, source, checkpoint.model)
+    arch = {**checkpoint.arch, **added}
+    fresh = network(**arch).state_dict()
+    weights = dict(checkpoint.weights)
+    for key in added:
+        for name in grafts[key]:
+            weights[name] = fresh[name].detach().clone()
+    return replace(checkpoint, arch=arch, weights=weights)
 
 
 def build_network(

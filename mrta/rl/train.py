@@ -1086,7 +1086,7 @@ def init_checkpoint(config: TrainConfig) -> Checkpoint:
     lists it in ``GRAFTS`` (key -> the weights it adds, such as CapAM's ``distance_prior``):
     those weights are added to the trained ones as a fresh network starts them.
     """
-    from mrta.rl.checkpoint import resolve_checkpoint
+    from mrta.rl.checkpoint import graft, resolve_checkpoint
 
     learned = config.learned()
     package = getattr(learned.network, "__module__", "").rpartition(".")[0] or None
@@ -1105,14 +1105,8 @@ def init_checkpoint(config: TrainConfig) -> Checkpoint:
                 f"({', '.join(sorted(checkpoint.arch))}): leave {key} out to fine-tune it"
             )
     added = {k: v for k, v in config.arch.items() if k not in checkpoint.arch}
-    if added:  # grafted onto the trained network, their weights as a fresh network starts them
-        arch = {**checkpoint.arch, **added}
-        check_weights_fit(learned.network, checkpoint.arch, checkpoint.weights, str(path))
-        fresh = learned.network(**arch).state_dict()
-        for key in added:
-            for name in grafts[key]:
-                checkpoint.weights[name] = fresh[name].detach().clone()
-        checkpoint.arch = arch
+    if added:
+        checkpoint = graft(checkpoint, learned.network, added, str(path))
     if config.observation is not None and config.observation != checkpoint.observation:
         raise ValueError(
             f"init_from: {path} reads observation {checkpoint.observation!r}, the run asks "
