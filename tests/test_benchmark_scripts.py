@@ -476,7 +476,7 @@ def test_graft_adds_the_distance_prior_to_a_trained_model(tmp_path, capsys):
     from mrta.rl.checkpoint import load_checkpoint, trained_units
 
     bench = load("graft")
-    source = Path("plugins/capam/models/default.pt")
+    source = Path("plugins/capam/models/ppo197k.pt")  # no distance prior
     out = tmp_path / "grafted.pt"
     assert bench.main([str(source), "--arch", "distance_prior=3", "--out", str(out)]) == 0
     assert f"wrote {out}" in capsys.readouterr().out
