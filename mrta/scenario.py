@@ -674,43 +674,51 @@ def plan_completion_times(
 ) -> np.ndarray:
     """When a greedy plan of the fleet completes each task, s (inf: never), deadlines aside.
 
-    The plan is played under the rules themselves (the ``collective-transport`` Problem), with
-    every deadline at the largest value a scenario holds (``MAX_MAGNITUDE`` s): the robot that
-    decides next goes to the nearest feasible task (ties: the lowest index), else to the depot
-    (section 1.2: with an empty payload or nothing in reach it reloads; a robot at the depot with
-    nothing feasible retires). A task completes at the arrival that reserves its last unit.
+    All robots start at the depot at t = 0 with full payload and range. The robot that decides
+    next (the earliest, ties to the lowest index; docs/problem.md, section 1.2) goes to the
+    nearest task with demand left that it can reach and still get home on its remaining range,
+    and commits min(payload, demand left) there (section 1.4); with an empty payload, or no such
+    task, it goes to the depot and reloads, and a robot at the depot with no such task retires.
+    A task is completed at the arrival that brings its last unit. This module sits below the
+    rules (docs/design.md, "Layers"), so the plan restates them; tests/test_scenario.py plays
+    the same plan through the ``collective-transport`` Problem and requires the same floats.
 
     Args:
         depot: (2,) km. task_xy: (N_T, 2) km. demand: (N_T,) units. n_robots: N_R.
         capacity, range, speed: the fleet's (one value) or per robot (N_R,): units, km, km/s.
     """
-    # Imported here: the Problem's module imports this one.
-    from mrta.interfaces import DEPOT
-    from mrta.problems.collective_transport import CollectiveTransport
-
-    never = np.full(len(task_xy), MAX_MAGNITUDE)
-    plan = Scenario(
-        depot=depot,
-        task_xy=task_xy,
-        demand=demand,
-        deadline=never,
-        n_robots=n_robots,
-        capacity=capacity,
-        range=range,
-        speed=speed,
-    )
-    problem = CollectiveTransport()
-    state = problem.reset(plan)
-    done = np.full(len(task_xy), np.inf)
-    while (robot := problem.next_robot(state)) is not None:
-        feasible = state.feasible[robot]
-        action = DEPOT
-        if feasible.any():
-            leg = state.dist[state.robot_node[robot], 1:]
-            action = 1 + int(np.argmin(np.where(feasible, leg, np.inf)))
-        record, _ = problem.step(state, robot, action)
-        if record is not None and action != DEPOT and state.task_unreserved[action - 1] == 0:
-            done[action - 1] = record["arrival"]
+    n_tasks = len(task_xy)
+    cap = np.broadcast_to(np.asarray(capacity, dtype=np.float64), (n_robots,))
+    full_range = np.broadcast_to(np.asarray(range, dtype=np.float64), (n_robots,))
+    v = np.broadcast_to(np.asarray(speed, dtype=np.float64), (n_robots,))
+    home = np.linalg.norm(task_xy - depot, axis=1)  # (N_T,) km
+    left = np.asarray(demand, dtype=np.float64).copy()
+    done = np.full(n_tasks, np.inf)
+    time = np.zeros(n_robots)
+    payload = cap.copy()
+    range_left = full_range.copy()
+    where = np.full(n_robots, -1)  # -1: the depot
+    active = np.ones(n_robots, dtype=bool)
+    while active.any() and (left > 0).any():
+        r = int(np.argmin(np.where(active, time, np.inf)))
+        at = depot if where[r] < 0 else task_xy[where[r]]
+        leg = np.linalg.norm(task_xy - at, axis=1)
+        ok = (left > 0) & (leg + home <= range_left[r])
+        if payload[r] > 0 and ok.any():
+            i = int(np.argmin(np.where(ok, leg, np.inf)))
+            time[r] += leg[i] / v[r]
+            range_left[r] -= leg[i]
+            q = min(payload[r], left[i])
+            payload[r] -= q
+            left[i] -= q
+            if left[i] <= 0:
+                done[i] = time[r]
+            where[r] = i
+        elif where[r] < 0:
+            active[r] = False  # at the depot with nothing it can reach: retires
+        else:
+            time[r] += home[where[r]] / v[r]
+            payload[r], range_left[r], where[r] = cap[r], full_range[r], -1
     return done
 
 

@@ -1020,7 +1020,9 @@ def test_scenario_units_train_on_what_the_plugin_reads_and_play_that_way(tmp_pat
     assert Allocator("capam", checkpoint=str(result.model_path), units="paper").policy.units == (
         "paper"
     )
-    assert Allocator("capam").policy.units == "paper"  # the shipped models: trained in paper's
+    # the shipped CapAM since session 26 was trained in scenario units, the older ones in paper's
+    assert Allocator("capam").policy.units == "scenario"
+    assert Allocator("capam", checkpoint="ppo197k").policy.units == "paper"
     with pytest.raises(ValueError, match="units: 'km' must be one of paper, scenario"):
         tiny_config("capam", tmp_path / "x", units="km").validate()
     with pytest.raises(ValueError, match="reads observation v1"):

@@ -157,10 +157,70 @@ def test_the_plan_splits_a_task_larger_than_a_payload():
     )
 
 
-def test_a_plan_past_the_largest_time_keeps_the_plain_deadlines():
-    # speed 1e-10 km/s: every arrival is after 1e9 s, the largest time a scenario holds
-    slow = generate_scenario(5, 1, seed=0, speed=1e-10, route_slack=(0.0, 1.0))
-    assert np.array_equal(slow.deadline, generate_scenario(5, 1, seed=0, speed=1e-10).deadline)
+def _played_plan(scenario):
+    """plan_completion_times' greedy plan played through the Problem itself (deadlines that
+    never bind), completion times read off the trace."""
+    from mrta.problems.collective_transport import CollectiveTransport
+    from mrta.scenario import MAX_MAGNITUDE, Scenario
+
+    never = np.full(scenario.n_tasks, MAX_MAGNITUDE)
+    free = Scenario(
+        depot=scenario.depot,
+        task_xy=scenario.task_xy,
+        demand=scenario.demand,
+        deadline=never,
+        n_robots=scenario.n_robots,
+        capacity=scenario.capacity,
+        range=scenario.range,
+        speed=scenario.speed,
+    )
+    problem = CollectiveTransport()
+    state = problem.reset(free)
+    done = np.full(scenario.n_tasks, np.inf)
+    while (robot := problem.next_robot(state)) is not None:
+        action = _Nearest().decide(state, robot)
+        record, _ = problem.step(state, robot, action)
+        if action != DEPOT and state.task_unreserved[action - 1] == 0:
+            done[action - 1] = record["arrival"]
+    return done
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        dict(
+            n_tasks=100,
+            n_robots=10,
+            area=500.0,
+            speed=1.0,
+            capacity=200,
+            range=3500.0,
+            demand=(10, 26),
+            clusters=10,
+            cluster_spread=8.0,
+        ),
+        dict(
+            n_tasks=120,
+            n_robots=8,
+            capacity=(20, 40),
+            demand=(3, 12),
+            speed=0.007,
+            clusters=12,
+            cluster_spread=0.03,
+        ),
+        dict(n_tasks=60, n_robots=3, range=0.8),
+        dict(n_tasks=50, n_robots=6, capacity=(3, 9), range=(2.0, 6.0), speed=(0.005, 0.015)),
+    ],
+)
+def test_the_plan_is_the_rules_own_bit_for_bit(kw):
+    # plan_completion_times sits in the data layer, below the rules (docs/design.md, "Layers"),
+    # so it restates them; played through the Problem, the same plan gives the same floats
+    for seed in range(6):
+        a = generate_scenario(seed=seed, **kw)
+        done = plan_completion_times(
+            a.depot, a.task_xy, a.demand, a.n_robots, a.capacity, a.range, a.speed
+        )
+        assert np.array_equal(done, _played_plan(a)), seed
 
 
 def test_file_round_trip(tmp_path):
