@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import stat
@@ -161,19 +162,9 @@ def _played_plan(scenario):
     """plan_completion_times' greedy plan played through the Problem itself (deadlines that
     never bind), completion times read off the trace."""
     from mrta.problems.collective_transport import CollectiveTransport
-    from mrta.scenario import MAX_MAGNITUDE, Scenario
+    from mrta.scenario import MAX_MAGNITUDE
 
-    never = np.full(scenario.n_tasks, MAX_MAGNITUDE)
-    free = Scenario(
-        depot=scenario.depot,
-        task_xy=scenario.task_xy,
-        demand=scenario.demand,
-        deadline=never,
-        n_robots=scenario.n_robots,
-        capacity=scenario.capacity,
-        range=scenario.range,
-        speed=scenario.speed,
-    )
+    free = dataclasses.replace(scenario, deadline=np.full(scenario.n_tasks, MAX_MAGNITUDE))
     problem = CollectiveTransport()
     state = problem.reset(free)
     done = np.full(scenario.n_tasks, np.inf)
