@@ -88,7 +88,6 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
-    torch.set_num_threads(args.threads)
     try:
         teach, keep = load_mix(args.teach), load_mix(args.keep)
         net, checkpoint = load_network(args.checkpoint, "capam")

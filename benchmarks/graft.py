@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from mrta.commands.train import arch_item
@@ -49,11 +50,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print(f"graft: error: {exc}", file=sys.stderr)
         return 2
-    grafted.resume, grafted.tensors = None, {}  # a model-only file
-    training = dict(grafted.training)
-    training["graft"] = {"from": str(args.checkpoint), "arch": dict(args.arch)}
-    grafted.training = training
-    save_checkpoint(args.out, grafted)
+    record = {"from": str(args.checkpoint), "arch": dict(args.arch)}
+    model_only = replace(
+        grafted, resume=None, tensors={}, training={**grafted.training, "graft": record}
+    )
+    save_checkpoint(args.out, model_only)
     print(f"wrote {args.out}: {checkpoint.model} with {dict(args.arch)}")
     return 0
 

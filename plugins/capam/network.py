@@ -229,8 +229,8 @@ class CapAMNet(nn.Module):
                 actions = actions[:, robots]
             logits = logits + self._expert_bonus_robots(actions, mask, logits.dtype)
         if self.distance_prior:
-            here = x.robot_features[:, robots, :2] if robots is not None else x.robot_features
-            bias = self._distance_bias(here[..., :2], x, feasible)
+            here = x.robot_features[..., :2] if robots is None else x.robot_features[:, robots, :2]
+            bias = self._distance_bias(here, x, feasible)
             logits = torch.cat([logits[..., :1], logits[..., 1:] + bias.to(logits.dtype)], -1)
         return torch.log_softmax(logits.masked_fill(~mask, -math.inf), -1)
 
