@@ -499,3 +499,31 @@ def test_graft_adds_the_distance_prior_to_a_trained_model(tmp_path, capsys):
         assert message in capsys.readouterr().err and not bad.exists()
     with pytest.raises(SystemExit):
         bench.main([str(source), "--arch", "distance_prior=1", "--out", str(out)])  # exists
+
+
+def test_graft_adds_a_distance_head_that_starts_as_the_model(tmp_path, capsys):
+    # distance_head=K on a model with the distance prior: two zero weights added, the same
+    # decisions as the model it was grafted on; on a model without the prior: refused.
+    import torch
+
+    from mrta import Allocator, generate_scenario
+    from mrta.rl.checkpoint import load_checkpoint
+
+    bench = load("graft")
+    source = Path("plugins/capam/models/default.pt")  # has distance_prior
+    out = tmp_path / "head.pt"
+    assert bench.main([str(source), "--arch", "distance_head=1", "--out", str(out)]) == 0
+    before, after = load_checkpoint(source, "capam"), load_checkpoint(out, "capam")
+    assert after.arch == {**before.arch, "distance_head": 1}
+    added = {"distance_head.weight", "distance_head.bias"}
+    assert set(after.weights) - set(before.weights) == added
+    assert not after.weights["distance_head.weight"].any()
+    assert all(torch.equal(before.weights[k], after.weights[k]) for k in before.weights)
+    scenario = generate_scenario(40, 5, seed=4)
+    plain = Allocator("capam", checkpoint=str(source)).run(scenario)
+    headed = Allocator("capam", checkpoint=str(out)).run(scenario)
+    assert headed.decisions == plain.decisions
+    bad = tmp_path / "bad.pt"
+    old = "plugins/capam/models/ppo197k.pt"  # no distance prior
+    assert bench.main([old, "--arch", "distance_head=1", "--out", str(bad)]) == 2
+    assert "needs distance_prior" in capsys.readouterr().err and not bad.exists()

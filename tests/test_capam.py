@@ -442,3 +442,57 @@ def test_the_distance_prior_favours_near_tasks_in_any_units() -> None:
     for bad in (-1.0, 101.0, True, "2"):
         with pytest.raises(ValueError, match="distance_prior"):
             CapAMNet(hidden=16, heads=4, distance_prior=bad)  # type: ignore[arg-type]
+
+
+def test_the_distance_head_makes_the_gain_depend_on_the_state() -> None:
+    # distance_head=K: the decider's gain is distance_gain * exp(K * w . context), the head w
+    # starting at zero: a fresh head decides bit for bit as the network without it; a trained
+    # head gives each state (and each robot of the matched pass) its own gain; gradients reach
+    # the head; the head needs the prior and a scale in (0, 100].
+    torch.manual_seed(5)
+    prior = CapAMNet(hidden=16, heads=4, distance_prior=2.0).eval()
+    head = CapAMNet(hidden=16, heads=4, distance_prior=2.0, distance_head=1.0).eval()
+    assert head.arch["distance_head"] == 1.0 and "distance_head" not in prior.arch
+    missing = head.load_state_dict(prior.state_dict(), strict=False).missing_keys
+    assert sorted(missing) == ["distance_head.bias", "distance_head.weight"]
+    states = list(random_states(40, 6, 6, seed=31))
+    for state, robot in states:
+        x = from_state(state, robot)
+        with torch.no_grad():
+            assert torch.equal(head(x)[0], prior(x)[0])  # a fresh head: bit for bit
+    with torch.no_grad():
+        head.distance_head.weight.normal_(0.0, 1.0)
+    gains = []
+    for state, robot in states:
+        x = from_state(state, robot)
+        feasible = state.feasible[robot]
+        if feasible.sum() < 2:
+            continue
+        with torch.no_grad():
+            logp, _ = head(x)
+            base, _ = prior(x)
+        # the head only rescales the prior's bias: the log-probability gaps between two
+        # feasible tasks move by (gain - 2) * the bias gap, whatever the gain
+        d = state.dist[state.robot_node[robot], np.flatnonzero(feasible) + 1]
+        i, j = np.flatnonzero(feasible)[[np.argmin(d), np.argmax(d)]] + 1
+        if d.max() <= d.min() * 1.01:
+            continue
+        moved = float((logp[0, i] - logp[0, j]) - (base[0, i] - base[0, j]))
+        gains.append(2.0 + moved / float(np.log(d.max() / d.min())))
+    assert len(gains) >= 3 and np.ptp(gains) > 1e-3 and min(gains) > 0  # one gain per state
+    incentive, policy = CapAMIncentive(network=head), CapAMPolicy(network=head)
+    for state, _ in states[:3]:
+        every = incentive.log_probs(state)
+        for robot in range(state.n_robots):
+            own = policy.log_probs(state, robot)
+            finite = np.isfinite(own)
+            assert np.allclose(every[robot, finite], own[finite], atol=1e-5)
+    logp, _ = head.train()(from_state(*states[0]))
+    logp[torch.isfinite(logp)].sum().backward()
+    grad = head.distance_head.weight.grad
+    assert grad is not None and grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="needs distance_prior"):
+        CapAMNet(hidden=16, heads=4, distance_head=1.0)
+    for bad in (0.0, -1.0, 101.0, True, "1"):
+        with pytest.raises(ValueError, match="distance_head"):
+            CapAMNet(hidden=16, heads=4, distance_prior=1.0, distance_head=bad)  # type: ignore[arg-type]

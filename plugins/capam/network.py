@@ -48,6 +48,8 @@ ARCH_LIMITS = {
 PRIOR_GAIN = 2.0
 #: The largest initial gain of the distance prior (``distance_prior``).
 MAX_DISTANCE_PRIOR = 100.0
+#: The largest output scale of the distance prior's context head (``distance_head``).
+MAX_DISTANCE_HEAD = 100.0
 
 
 def distance_bias(
@@ -64,7 +66,7 @@ def distance_bias(
         robot_xy: (..., 2) the deciding robots' destinations, any length unit.
         task_xy: (..., T, 2) the tasks' locations, the same unit.
         feasible: (..., T) bool, the robots' feasible tasks (m is their mean).
-        gain: () the gain.
+        gain: the gain: () or one per robot, (..., 1).
     """
     d = torch.linalg.vector_norm(task_xy - robot_xy.unsqueeze(-2), dim=-1)
     f = feasible.to(d.dtype)
@@ -99,12 +101,22 @@ class CapAMNet(nn.Module):
             weight ``distance_gain``), so that a policy trained on few tasks per trip still
             keeps to a robot's neighbourhood where tasks are many (docs/training.md, session
             26). The architecture records the initial gain; the weights hold the learned one.
+        distance_head: None (a gain that is the same in every state) or a scale K > 0 of a
+            state-dependent gain (needs ``distance_prior``): the decider's gain is
+            ``distance_gain * exp(K * w . c)`` with c the decider's context and w, a linear
+            head (``distance_head``), starting at zero, so that a graft plays exactly as the
+            network it was grafted on. The scalar gain moves by about the learning rate per
+            optimizer step (Adam); the head's weights move the log-gain by up to h times as
+            much, and with the context (docs/learned.md, "The distance prior").
     """
 
     kind = "capam"
     #: Architecture keys ``mrta train --init-from`` may add to a trained network, and the
     #: weights each adds (mrta.rl.train.init_checkpoint).
-    GRAFTS: ClassVar[dict[str, tuple[str, ...]]] = {"distance_prior": ("distance_gain",)}
+    GRAFTS: ClassVar[dict[str, tuple[str, ...]]] = {
+        "distance_prior": ("distance_gain",),
+        "distance_head": ("distance_head.weight", "distance_head.bias"),
+    }
 
     def __init__(
         self,
@@ -118,6 +130,7 @@ class CapAMNet(nn.Module):
         robot_features: int = ROBOT_FEATURES,
         prior: str = "none",
         distance_prior: float | None = None,
+        distance_head: float | None = None,
     ) -> None:
         super().__init__()
         self.arch: dict[str, object] = {
@@ -146,6 +159,27 @@ class CapAMNet(nn.Module):
             self.arch["distance_prior"] = float(distance_prior)
             self.distance_gain = nn.Parameter(torch.tensor(float(distance_prior)))
         self.distance_prior = distance_prior is not None
+        #: The output scale K of the distance prior's context head (0: no head).
+        self.distance_head_scale = 0.0
+        if distance_head is not None:
+            if (
+                isinstance(distance_head, bool)
+                or not isinstance(distance_head, (int, float))
+                or not 0.0 < distance_head <= MAX_DISTANCE_HEAD
+            ):
+                raise ValueError(
+                    f"capam architecture: distance_head = {distance_head!r} must be a number "
+                    f"above 0, up to {MAX_DISTANCE_HEAD:g}"
+                )
+            if distance_prior is None:
+                raise ValueError(
+                    "capam architecture: distance_head needs distance_prior (the gain it scales)"
+                )
+            self.arch["distance_head"] = float(distance_head)
+            self.distance_head_scale = float(distance_head)
+            self.distance_head = nn.Linear(hidden, 1)
+            nn.init.zeros_(self.distance_head.weight)
+            nn.init.zeros_(self.distance_head.bias)
         self.prior = prior
         if hidden % heads:
             raise ValueError(
@@ -195,7 +229,7 @@ class CapAMNet(nn.Module):
             logits = logits + self._expert_bonus(x, logits.dtype)
         if self.distance_prior:
             here = x.robot_features[torch.arange(x.robot.shape[0]), x.robot, :2]
-            bias = self._distance_bias(here, x, x.action_mask[:, 1:])
+            bias = self._distance_bias(here, x, x.action_mask[:, 1:], context)
             logits = torch.cat([logits[:, :1], logits[:, 1:] + bias.to(logits.dtype)], -1)
         logits = logits.masked_fill(~x.action_mask, -math.inf)
         value = self.value_head(torch.cat([tasks.pooled, context, x.time], -1)).squeeze(-1)
@@ -230,18 +264,23 @@ class CapAMNet(nn.Module):
             logits = logits + self._expert_bonus_robots(actions, mask, logits.dtype)
         if self.distance_prior:
             here = x.robot_features[..., :2] if robots is None else x.robot_features[:, robots, :2]
-            bias = self._distance_bias(here, x, feasible)
+            bias = self._distance_bias(here, x, feasible, context)
             logits = torch.cat([logits[..., :1], logits[..., 1:] + bias.to(logits.dtype)], -1)
         return torch.log_softmax(logits.masked_fill(~mask, -math.inf), -1)
 
     def _distance_bias(
-        self, robot_xy: torch.Tensor, x: ModelInputs, feasible: torch.Tensor
+        self, robot_xy: torch.Tensor, x: ModelInputs, feasible: torch.Tensor, context: torch.Tensor
     ) -> torch.Tensor:
-        """:func:`distance_bias` of the robots at ``robot_xy`` ((B, 2) or (B, Q, 2)), float32."""
+        """:func:`distance_bias` of the robots at ``robot_xy`` ((B, 2) or (B, Q, 2)), float32,
+        ``context`` ((B, h) or (B, Q, h)) their contexts (read by the ``distance_head``)."""
         task_xy = x.task_features[..., :2].float()
         if robot_xy.dim() == 3:
             task_xy = task_xy.unsqueeze(1)
-        return distance_bias(robot_xy.float(), task_xy, feasible, self.distance_gain.float())
+        gain = self.distance_gain.float()
+        if self.distance_head_scale:
+            log_gain = self.distance_head(context).float() * self.distance_head_scale
+            gain = gain * torch.exp(log_gain)  # (..., 1): one gain per robot
+        return distance_bias(robot_xy.float(), task_xy, feasible, gain)
 
     def _expert_bonus_robots(
         self, actions: torch.Tensor, mask: torch.Tensor, dtype: torch.dtype
