@@ -527,3 +527,30 @@ def test_graft_adds_a_distance_head_that_starts_as_the_model(tmp_path, capsys):
     old = "plugins/capam/models/ppo197k.pt"  # no distance prior
     assert bench.main([old, "--arch", "distance_head=1", "--out", str(bad)]) == 2
     assert "needs distance_prior" in capsys.readouterr().err and not bad.exists()
+
+
+def test_coordination_plays_incentives_with_and_without_their_matching(tmp_path, capsys):
+    from mrta import generate_scenario
+
+    bench = load("coordination")
+    folder = tmp_path / "two"
+    folder.mkdir()
+    scenarios = [generate_scenario(20, 3, seed=s) for s in (1, 2)]
+    for k, scenario in enumerate(scenarios):
+        scenario.save(folder / f"s{k}.json")
+    argv = ["--files", str(folder), "--allocators", "greedy", "feasrnd", "--own-best", "bigmrta"]
+    assert bench.main(argv) == 0
+    out = capsys.readouterr().out
+    rows = [line.split("|")[1:-1] for line in out.splitlines() if line.startswith("| two |")]
+    played = {row[1].strip(): row for row in rows if len(row) == 4}
+    assert set(played) == {"greedy", "feasrnd", "bigmrta (own best edge)"}
+    for row in played.values():
+        rate = float(row[2])
+        undone = sum(int(n) for n in row[3].split("/"))
+        assert undone == round(40 * (1 - rate / 100))  # 2 scenarios x 20 tasks
+    matched = [row for row in rows if len(row) == 7]
+    assert len(matched) == 1 and matched[0][1].strip() == "bigmrta"
+    choices, differ = int(matched[0][2]), int(matched[0][3].split("(")[0])
+    assert 0 <= differ <= choices
+    assert bench.main(["--files", str(folder), "--own-best", "nope"]) == 2
+    assert "nope" in capsys.readouterr().err

@@ -32,7 +32,7 @@ from mrta.testing import CheckError, check_incentive, check_matcher, check_polic
 BUILTINS = {
     "incentive": {"bigmrta", "bigcam", "bigcam-nearest", "capam-matched"},
     "matcher": {"hungarian", "scipy", "dynamic", "networkx"},
-    "policy": {"feasrnd", "capam", "routes"},
+    "policy": {"feasrnd", "greedy", "capam", "routes"},
 }
 #: Options a built-in needs to be built at all (a plan to replay): the checkers get them.
 NEEDS = {"routes": {"routes": [[1, 2, 0, 3], [4]], "on_infeasible": "skip"}}
