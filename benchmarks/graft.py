@@ -8,6 +8,10 @@ it can be validated, benchmarked or shipped as it is (docs/training.md, "Session
 
     python benchmarks/graft.py training/capam-routes-anchored-nd/model.pt \\
         --arch distance_prior=4 --out runs/capam-dp4.pt
+
+``--regraft`` sets a graftable key the network has already afresh (its value, and its weights
+as a fresh network starts them): ``--arch distance_prior=12 --regraft`` on the shipped CapAM
+restarts its learned gain (4.0007) at 12 (docs/training.md, "Session 27").
 """
 
 from __future__ import annotations
@@ -34,6 +38,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         metavar="KEY=VALUE",
         help="an architecture key to add (repeatable), e.g. distance_prior=4",
     )
+    parser.add_argument(
+        "--regraft",
+        action="store_true",
+        help="set graftable keys the network has already afresh (their weights too)",
+    )
     parser.add_argument("--out", type=Path, required=True, help="the checkpoint written")
     args = parser.parse_args(argv)
     if args.out.exists():
@@ -46,11 +55,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         checkpoint = load_checkpoint(args.checkpoint)
         network = learned_model(checkpoint.model).network
-        grafted = graft(checkpoint, network, dict(args.arch), str(args.checkpoint))
+        grafted = graft(
+            checkpoint, network, dict(args.arch), str(args.checkpoint), regraft=args.regraft
+        )
     except ValueError as exc:
         print(f"graft: error: {exc}", file=sys.stderr)
         return 2
-    record = {"from": str(args.checkpoint), "arch": dict(args.arch)}
+    record: dict[str, object] = {"from": str(args.checkpoint), "arch": dict(args.arch)}
+    if args.regraft:
+        record["regraft"] = True
     model_only = replace(
         grafted, resume=None, tensors={}, training={**grafted.training, "graft": record}
     )

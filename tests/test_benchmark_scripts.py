@@ -527,6 +527,20 @@ def test_graft_adds_a_distance_head_that_starts_as_the_model(tmp_path, capsys):
     old = "plugins/capam/models/ppo197k.pt"  # no distance prior
     assert bench.main([old, "--arch", "distance_head=1", "--out", str(bad)]) == 2
     assert "needs distance_prior" in capsys.readouterr().err and not bad.exists()
+    # --regraft: a key the network has already, set afresh (the gain restarts at the value)
+    assert bench.main([str(source), "--arch", "distance_prior=12", "--out", str(bad)]) == 2
+    assert "already" in capsys.readouterr().err and not bad.exists()
+    again = tmp_path / "g12.pt"
+    argv = [str(source), "--arch", "distance_prior=12", "--regraft", "--out", str(again)]
+    assert bench.main(argv) == 0
+    restarted = load_checkpoint(again, "capam")
+    assert restarted.arch == {**before.arch, "distance_prior": 12}
+    assert float(restarted.weights["distance_gain"]) == 12.0
+    assert restarted.training["graft"]["regraft"] is True
+    kept = [k for k in before.weights if k != "distance_gain"]
+    assert all(torch.equal(before.weights[k], restarted.weights[k]) for k in kept)
+    assert bench.main([str(source), "--arch", "hidden=64", "--regraft", "--out", str(bad)]) == 2
+    assert "already" in capsys.readouterr().err  # only graftable keys are set afresh
 
 
 def test_coordination_plays_incentives_with_and_without_their_matching(tmp_path, capsys):

@@ -282,17 +282,19 @@ def graft(
     network: Callable[..., nn.Module],
     added: dict[str, Any],
     source: str = "checkpoint",
+    regraft: bool = False,
 ) -> Checkpoint:
     """``checkpoint`` with architecture keys ``added`` grafted on: the trained weights, plus
     the weights those keys add as a fresh ``network(**arch)`` starts them.
 
     Only keys the network lists in its ``GRAFTS`` (key -> the weight names it adds) can be
     grafted, such as CapAM's ``distance_prior`` (docs/learned.md); ValueError otherwise, or
-    when a key is there already or the weights do not fit.
+    when a key is there already (unless ``regraft``: its value and its weights are then set
+    afresh, e.g. a distance prior's gain restarted at another value) or the weights do not fit.
     """
     grafts: dict[str, tuple[str, ...]] = getattr(network, "GRAFTS", {})
     for key in added:
-        if key in checkpoint.arch:
+        if key in checkpoint.arch and not (regraft and key in grafts):
             raise ValueError(f"{source}: its network has {key} = {checkpoint.arch[key]!r} already")
         if key not in grafts:
             raise ValueError(
