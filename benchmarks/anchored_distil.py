@@ -13,6 +13,10 @@ keeps the input's training metadata (its units among them), ready for `mrta trai
     python benchmarks/anchored_distil.py training/capam-routes/checkpoints/step-0000106496.pt \\
         --teach training/mixes/routes-only.json --keep training/mixes/wide.json \\
         --teach-episodes 60 --keep-episodes 120 --epochs 8 --lr 1e-4 --out runs/anchored.pt
+
+``--train-only PREFIX`` fits only the weights whose names start with PREFIX and leaves the rest
+as trained: ``--train-only distance_head`` on a model grafted with CapAM's distance head
+(docs/learned.md) teaches only the state-dependent gain (docs/training.md, "Session 27").
 """
 
 from __future__ import annotations
@@ -75,6 +79,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         help="leave out the teacher's depot choices (a matching's robot left without a task "
         "waits; a policy that imitates it may send every robot home at once)",
     )
+    parser.add_argument(
+        "--train-only",
+        metavar="PREFIX",
+        help="fit only the weights whose names start with PREFIX (the rest stays as trained)",
+    )
     parser.add_argument("--seed", type=int, default=13)
     parser.add_argument("--threads", type=positive_int, default=2)
     parser.add_argument("--out", type=Path, required=True, help="the checkpoint written")
@@ -96,6 +105,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError(f"{args.checkpoint}: reads {checkpoint.observation}; this needs v0")
         teacher = None if args.teacher == "bigmrta" else Allocator(args.teacher)
         own = Allocator("capam", checkpoint=str(args.checkpoint))
+        if args.train_only is not None:
+            fitted = [n for n, _ in net.named_parameters() if n.startswith(args.train_only)]
+            if not fitted:
+                tops = sorted({n.split(".")[0] for n, _ in net.named_parameters()})
+                raise ValueError(
+                    f"--train-only: no weight starts with {args.train_only!r} "
+                    f"(the network's: {', '.join(tops)})"
+                )
+            for name, weight in net.named_parameters():
+                weight.requires_grad_(name.startswith(args.train_only))
     except ValueError as exc:
         print(f"anchored_distil: error: {exc}", file=sys.stderr)
         return 2
@@ -127,6 +146,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "lr": args.lr,
         "seed": args.seed,
         "drop_depot": args.drop_depot,
+        "train_only": args.train_only,
         "agreement": report["agreement"],
     }
     out = Checkpoint(

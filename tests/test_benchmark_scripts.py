@@ -467,6 +467,23 @@ def test_anchored_distil_fits_both_parts_and_keeps_the_metadata(tmp_path, capsys
     argv[2] = str(bad)
     assert bench.main([*argv[:-1], str(tmp_path / "other.pt")]) == 2
     assert "must be an object with a list of entries" in capsys.readouterr().err
+    argv[2] = str(tmp_path / "teach.json")
+    # --train-only: the distance head of a graft is fitted, every other weight stays
+    headed = tmp_path / "headed.pt"
+    assert load("graft").main([str(source), "--arch", "distance_head=1", "--out", str(headed)]) == 0
+    argv[0] = str(headed)
+    fitted = tmp_path / "fitted.pt"
+    assert (
+        bench.main([*argv[:-1], str(fitted), "--train-only", "distance_head", "--lr", "1e-2"]) == 0
+    )
+    start, end = load_checkpoint(headed, "capam").weights, load_checkpoint(fitted, "capam")
+    assert end.training["anchored_distil"]["train_only"] == "distance_head"
+    moved = {k for k in start if not torch.equal(start[k], end.weights[k])}
+    assert moved and moved <= {"distance_head.weight", "distance_head.bias"}
+    capsys.readouterr()
+    nowhere = [*argv[:-1], str(tmp_path / "none.pt"), "--train-only", "nope"]
+    assert bench.main(nowhere) == 2
+    assert "no weight starts with 'nope'" in capsys.readouterr().err
 
 
 def test_graft_adds_the_distance_prior_to_a_trained_model(tmp_path, capsys):
