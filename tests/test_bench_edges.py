@@ -630,5 +630,6 @@ def test_built_ins_come_first_in_the_default_order(monkeypatch):
         "capam",
         "capam-matched",
         "feasrnd",
+        "greedy",
         "aaa",
     ]

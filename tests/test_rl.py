@@ -877,6 +877,13 @@ def test_a_distance_prior_is_grafted_onto_a_trained_model(tmp_path: Path, capsys
     assert float(after.weights["distance_gain"]) == pytest.approx(2.5, abs=1e-6)
     for key, tensor in source.weights.items():
         assert torch.allclose(after.weights[key], tensor, atol=1e-8), key
+    # the distance head on top of it: two zero weights more, the rest as trained
+    headed = [*argv, "--out", str(tmp_path / "h"), "--arch", "distance_head=1"]
+    headed[headed.index("--init-from") + 1] = str(tmp_path / "b" / "model.pt")
+    assert main(headed) == 0
+    head = load_checkpoint(tmp_path / "h" / "model.pt")
+    assert head.arch == {**after.arch, "distance_head": 1}
+    assert set(head.weights) - set(after.weights) == {"distance_head.weight", "distance_head.bias"}
     assert main([*argv, "--arch", "prior=expert", "--out", str(tmp_path / "c")]) == 2
     assert "without 'prior' in its architecture" in capsys.readouterr().err
     assert main([*argv, "--arch", "distance_prior=-1", "--out", str(tmp_path / "d")]) == 2
