@@ -372,14 +372,15 @@ def test_capam_matched_bad_options_are_value_errors(net: CapAMNet) -> None:
 
 
 def test_capam_matched_plays_the_model_it_was_validated_with() -> None:
-    # capam-matched's default is the shipped `ft` model (the default of sessions 7-10), not
-    # today's `default` (distilled from capam-matched itself); checkpoint= picks any other.
+    # capam-matched's default is the shipped CapAM (`default`, validated under the matching in
+    # session 27); checkpoint= picks any other, such as `ft` (its default of sessions 10-26).
     from mrta.rl.checkpoint import load_checkpoint, shipped_models
     from mrta_plugins.capam.incentive import MATCHED_MODEL
 
     shipped = shipped_models("mrta_plugins.capam")
     assert {"default", MATCHED_MODEL} <= set(shipped)
-    for checkpoint, name in [(None, MATCHED_MODEL), ("default", "default")]:
+    assert MATCHED_MODEL == "default"
+    for checkpoint, name in [(None, MATCHED_MODEL), ("ft", "ft")]:
         played = CapAMIncentive(checkpoint).net.state_dict()
         saved = load_checkpoint(shipped[name]).weights
         assert all(torch.equal(played[k], saved[k]) for k in saved), (checkpoint, name)

@@ -28,11 +28,12 @@ from mrta.nn.inputs import TaskCache, check_units, live_inputs
 from mrta_plugins.capam.network import CapAMNet
 from mrta_plugins.capam.policy import capam_network
 
-#: The shipped CapAM model ``capam-matched`` plays by default: the fine-tuned model shipped as
-#: ``default`` in sessions 7-10 (``models/ft.pt``), under which it was validated and tested.
-#: Today's ``default`` descends from this allocator: distilled from it (docs/training.md,
-#: "Session 11"), then trained by PPO ("Session 23").
-MATCHED_MODEL = "ft"
+#: The shipped CapAM model ``capam-matched`` plays by default: since session 27 the shipped
+#: ``default`` (validated under the matching: +3.87 points over BiG-MRTA on the 240 validation
+#: scenarios, +2.63 over ``ft``; docs/learned.md, "CapAM matched"). Sessions 10-26 played
+#: ``ft``, the fine-tuned model shipped as ``default`` in sessions 7-10 (``checkpoint="ft"``).
+#: A new CapAM ``default`` is validated under the matching too before it ships.
+MATCHED_MODEL = "default"
 
 
 class CapAMIncentive(IncentiveModel[TransportState]):
@@ -40,9 +41,8 @@ class CapAMIncentive(IncentiveModel[TransportState]):
 
     Args:
         checkpoint: a checkpoint file, a run folder (its ``model.pt``) or a shipped model's
-            name; None: the shipped ``ft`` CapAM model (:data:`MATCHED_MODEL`: the shipped
-            ``default`` of sessions 7-10, the one this allocator was validated and tested
-            with; ``"default"`` plays today's shipped CapAM under the matching).
+            name; None: the shipped CapAM (:data:`MATCHED_MODEL`, ``"default"`` since session
+            27; ``"ft"`` plays the model of sessions 10-26).
         network: a CapAMNet to use instead of a checkpoint (tests, experiments).
         threads: torch CPU threads (None: leave torch's setting).
         units: ``"auto"`` (default), ``"paper"`` or ``"scenario"`` (a v0 network only), as
