@@ -106,8 +106,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         teacher = None if args.teacher == "bigmrta" else Allocator(args.teacher)
         own = Allocator("capam", checkpoint=str(args.checkpoint))
         if args.train_only is not None:
-            fitted = [n for n, _ in net.named_parameters() if n.startswith(args.train_only)]
-            if not fitted:
+            if not any(n.startswith(args.train_only) for n, _ in net.named_parameters()):
                 tops = sorted({n.split(".")[0] for n, _ in net.named_parameters()})
                 raise ValueError(
                     f"--train-only: no weight starts with {args.train_only!r} "

@@ -72,10 +72,11 @@ class Recorder(Policy[TransportState]):
         self.choices += 1
         best = self.own.decide(state, robot)
         if best not in (DEPOT, action):
-            travel = state.arrival - state.time
-            others = np.where(state.feasible[:, best - 1], travel[:, best - 1], np.inf)
+            to_best = state.arrival[:, best - 1] - state.time  # (N_R,) s: every robot's
+            others = np.where(state.feasible[:, best - 1], to_best, np.inf)
             others[robot] = np.inf
-            self.rows.append((travel[robot, action - 1], travel[robot, best - 1], others.min()))
+            to_match = state.arrival[robot, action - 1] - state.time
+            self.rows.append((to_match, to_best[robot], others.min()))
         return action
 
 
@@ -124,9 +125,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     for group, scenarios in groups.items():
         policies: list[Policy[Any]] = list(allocators)
         recorders = []
-        for name in args.own_best:
-            policies.append(OwnBest(plugins.create("incentive", name), name))
+        for name in args.own_best:  # one OwnBest each: reset before every episode it plays
             own = OwnBest(plugins.create("incentive", name), name)
+            policies.append(own)
             recorders.append(Recorder(Allocator(name), own))
         for policy in policies:
             rate, quarters = play(policy, scenarios)
