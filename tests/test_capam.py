@@ -497,3 +497,64 @@ def test_the_distance_head_makes_the_gain_depend_on_the_state() -> None:
     for bad in (0.0, -1.0, 101.0, True, "1"):
         with pytest.raises(ValueError, match="distance_head"):
             CapAMNet(hidden=16, heads=4, distance_prior=1.0, distance_head=bad)  # type: ignore[arg-type]
+
+
+def test_the_peer_share_is_the_deciders_share_of_each_task() -> None:
+    # peer_share=b: the decider's task log-probabilities get b * log(p_d(i) / sum_r p_r(i)),
+    # every robot read as the decider (the matched pass): b = 0 decides as the network without
+    # it; the result equals that formula computed from the plain network's rows; a padded batch
+    # equals its states alone; the gain is learned (a finite gradient, even with padding);
+    # bad gains are refused, naming the key.
+    torch.manual_seed(7)
+    plain = CapAMNet(hidden=16, heads=4, distance_prior=2.0).eval()
+    shared = CapAMNet(hidden=16, heads=4, distance_prior=2.0, peer_share=0.0).eval()
+    assert shared.arch["peer_share"] == 0.0 and "peer_share" not in plain.arch
+    missing = shared.load_state_dict(plain.state_dict(), strict=False).missing_keys
+    assert missing == ["peer_gain"]
+    states = list(random_states(40, 6, 6, seed=41))
+    for state, robot in states:
+        x = from_state(state, robot)
+        with torch.no_grad():
+            base, zero = plain(x)[0], shared(x)[0]
+        assert torch.equal(torch.isfinite(base), torch.isfinite(zero))
+        torch.testing.assert_close(zero, base, rtol=1e-5, atol=1e-5)  # b = 0
+        assert int(zero.argmax()) == int(base.argmax())
+    with torch.no_grad():
+        shared.peer_gain.fill_(1.5)
+    incentive, policy = CapAMIncentive(network=plain), CapAMPolicy(network=shared)
+    contested = 0
+    for state, robot in states:
+        own = policy.log_probs(state, robot)
+        every = incentive.log_probs(state)[:, 1:]  # (R, T): the plain rows
+        with np.errstate(divide="ignore", invalid="ignore"):
+            p = np.exp(every)
+            share = np.log(p[robot] / p.sum(0))
+        tasks = every[robot]
+        logits = np.concatenate([[incentive.log_probs(state, [robot])[0, 0]], tasks])
+        feasible = np.isfinite(tasks)
+        logits[1:][feasible] += 1.5 * share[feasible]
+        expected = logits - np.logaddexp.reduce(logits[np.isfinite(logits)])
+        assert np.array_equal(np.isfinite(own), np.isfinite(expected))
+        finite = np.isfinite(own)
+        np.testing.assert_allclose(own[finite], expected[finite], rtol=1e-4, atol=1e-4)
+        contested += int((share[feasible] < -0.1).any())
+    assert contested >= 3  # the formula was checked where it moves the logits
+    env, small = TrainingEnv(30, 5), TrainingEnv(30, 5)
+    small.env = type(small.env)(18, 3, max_tasks=30, max_robots=5)
+    obs = [env.reset(seed=1)[0], small.reset(seed=2)[0]]
+    batch = {k: torch.as_tensor(np.stack([o[k] for o in obs])) for k in obs[0]}
+    with torch.no_grad():
+        logp, _ = shared(from_observation(batch))
+    for i, e in enumerate((env, small)):
+        alone = policy.log_probs(e.state, e.state.robot)
+        finite = np.isfinite(alone)
+        got = logp[i, : e.state.n_tasks + 1].double().numpy()
+        np.testing.assert_allclose(got[finite], alone[finite], rtol=1e-5, atol=1e-5)
+    logp, _ = shared.train()(from_observation(batch))
+    logp[torch.isfinite(logp)].sum().backward()
+    grad = shared.peer_gain.grad
+    assert grad is not None and torch.isfinite(grad) and grad != 0
+    assert all(torch.isfinite(w.grad).all() for w in shared.parameters() if w.grad is not None)
+    for bad in (-1.0, 11.0, True, "1"):
+        with pytest.raises(ValueError, match="peer_share"):
+            CapAMNet(hidden=16, heads=4, peer_share=bad)  # type: ignore[arg-type]

@@ -50,6 +50,37 @@ PRIOR_GAIN = 2.0
 MAX_DISTANCE_PRIOR = 100.0
 #: The largest output scale of the distance prior's context head (``distance_head``).
 MAX_DISTANCE_HEAD = 100.0
+#: The largest initial gain of the peer share (``peer_share``).
+MAX_PEER_SHARE = 10.0
+
+
+def peer_share(own: torch.Tensor, every: torch.Tensor, gain: torch.Tensor) -> torch.Tensor:
+    """The decider's task log-probabilities with its share of each task over the robots.
+
+    ``own + gain * (own - log sum_r exp(every_r))`` on the tasks (the depot as it is), i.e.
+    ``log p_d(i) + gain * log(p_d(i) / sum_r p_r(i))``: a task no other robot wants keeps its
+    log-probability, one that k robots want as much as the decider loses ``gain * log(k +
+    1)``. One column normalisation of the robots x tasks probabilities (half a Sinkhorn step),
+    with no matching solved.
+
+    Args:
+        own: (B, 1 + T) the decider's log-probabilities (-inf where infeasible).
+        every: (B, R, 1 + T) every robot's, each read as the decider (-inf where infeasible;
+            the decider's own row is replaced by ``own``).
+        gain: () the gain, >= 0.
+
+    Returns (B, 1 + T) logits (-inf where ``own`` is), to be normalised.
+    """
+    tasks = own[:, 1:]
+    feasible = torch.isfinite(tasks)
+    others = every[..., 1:]
+    # finite stand-ins for -inf, so that no gradient is 0 * nan (a column no robot can serve)
+    others = others.masked_fill(~torch.isfinite(others), -1e9)
+    column = torch.logsumexp(others, dim=1)  # (B, T): >= the decider's own where feasible
+    safe = tasks.masked_fill(~feasible, 0.0)
+    share = (safe - column).masked_fill(~feasible, 0.0)
+    shared = (safe + gain * share).masked_fill(~feasible, -math.inf)
+    return torch.cat([own[:, :1], shared], -1)
 
 
 def distance_bias(
@@ -108,6 +139,11 @@ class CapAMNet(nn.Module):
             network it was grafted on. The scalar gain moves by about the learning rate per
             optimizer step (Adam); the head's weights move the log-gain by up to h times as
             much, and with the context (docs/learned.md, "The distance prior").
+        peer_share: None (the paper) or the initial gain b >= 0 of the peer share: the
+            decider's task logits get ``b`` times its log-share of each task among the
+            robots (:func:`peer_share`; every robot read as the decider, as in
+            :meth:`forward_robots`), a learned gain (the weight ``peer_gain``) starting at b;
+            b = 0 decides as the network without it (docs/learned.md, "The peer share").
     """
 
     kind = "capam"
@@ -116,6 +152,7 @@ class CapAMNet(nn.Module):
     GRAFTS: ClassVar[dict[str, tuple[str, ...]]] = {
         "distance_prior": ("distance_gain",),
         "distance_head": ("distance_head.weight", "distance_head.bias"),
+        "peer_share": ("peer_gain",),
     }
 
     def __init__(
@@ -131,6 +168,7 @@ class CapAMNet(nn.Module):
         prior: str = "none",
         distance_prior: float | None = None,
         distance_head: float | None = None,
+        peer_share: float | None = None,
     ) -> None:
         super().__init__()
         self.arch: dict[str, object] = {
@@ -180,6 +218,19 @@ class CapAMNet(nn.Module):
             self.distance_head = nn.Linear(hidden, 1)
             nn.init.zeros_(self.distance_head.weight)
             nn.init.zeros_(self.distance_head.bias)
+        if peer_share is not None:
+            if (
+                isinstance(peer_share, bool)
+                or not isinstance(peer_share, (int, float))
+                or not 0.0 <= peer_share <= MAX_PEER_SHARE
+            ):
+                raise ValueError(
+                    f"capam architecture: peer_share = {peer_share!r} must be a number "
+                    f"from 0 to {MAX_PEER_SHARE:g}"
+                )
+            self.arch["peer_share"] = float(peer_share)
+            self.peer_gain = nn.Parameter(torch.tensor(float(peer_share)))
+        self.peer_share = peer_share is not None
         self.prior = prior
         if hidden % heads:
             raise ValueError(
@@ -233,7 +284,15 @@ class CapAMNet(nn.Module):
             logits = torch.cat([logits[:, :1], logits[:, 1:] + bias.to(logits.dtype)], -1)
         logits = logits.masked_fill(~x.action_mask, -math.inf)
         value = self.value_head(torch.cat([tasks.pooled, context, x.time], -1)).squeeze(-1)
-        return torch.log_softmax(logits, -1), value.float()
+        logp = torch.log_softmax(logits, -1)
+        if self.peer_share:
+            every = self.forward_robots(x, tasks)  # (B, R, 1 + T)
+            decider = torch.zeros(every.shape[:2], dtype=torch.bool, device=every.device)
+            decider[torch.arange(every.shape[0]), x.robot] = True
+            every = torch.where(decider.unsqueeze(-1), logp.unsqueeze(1), every)
+            shared = peer_share(logp.float(), every.float(), self.peer_gain.float())
+            logp = torch.log_softmax(shared, -1).to(logp.dtype)
+        return logp, value.float()
 
     def forward_robots(
         self, x: ModelInputs, tasks: CapAMTasks, robots: torch.Tensor | None = None
