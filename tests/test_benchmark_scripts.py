@@ -560,6 +560,37 @@ def test_graft_adds_a_distance_head_that_starts_as_the_model(tmp_path, capsys):
     assert "already" in capsys.readouterr().err  # only graftable keys are set afresh
 
 
+def test_graft_adds_the_peer_share_to_a_trained_model(tmp_path):
+    # peer_share=B: one weight added (the gain, at B); at B = 0 the graft decides as the model
+    # it was grafted on; at B > 0 it plays episodes and takes decisions of its own.
+    import torch
+
+    from mrta import Allocator, generate_scenario
+    from mrta.rl.checkpoint import load_checkpoint
+
+    bench = load("graft")
+    source = Path("plugins/capam/models/dp106k.pt")  # the default before its peer share
+    scenario = generate_scenario(40, 5, seed=4)
+    plain = Allocator("capam", checkpoint=str(source)).run(scenario)
+    runs = {}
+    for b in ("0", "1.5"):
+        out = tmp_path / f"share{b}.pt"
+        assert bench.main([str(source), "--arch", f"peer_share={b}", "--out", str(out)]) == 0
+        before, after = load_checkpoint(source, "capam"), load_checkpoint(out, "capam")
+        assert after.arch == {**before.arch, "peer_share": float(b)}
+        assert set(after.weights) - set(before.weights) == {"peer_gain"}
+        assert float(after.weights["peer_gain"]) == float(b)
+        assert all(torch.equal(before.weights[k], after.weights[k]) for k in before.weights)
+        runs[b] = Allocator("capam", checkpoint=str(out)).run(scenario)
+    assert runs["0"].decisions == plain.decisions
+    assert runs["1.5"].decisions != plain.decisions
+    assert 0.0 < runs["1.5"].completion_rate <= 1.0
+    shipped = "plugins/capam/models/default.pt"  # has the peer share since session 28
+    bad = tmp_path / "again.pt"
+    assert bench.main([shipped, "--arch", "peer_share=1", "--out", str(bad)]) == 2
+    assert not bad.exists()
+
+
 def test_coordination_plays_incentives_with_and_without_their_matching(tmp_path, capsys):
     from mrta import generate_scenario
 

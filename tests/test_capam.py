@@ -558,3 +558,19 @@ def test_the_peer_share_is_the_deciders_share_of_each_task() -> None:
     for bad in (-1.0, 11.0, True, "1"):
         with pytest.raises(ValueError, match="peer_share"):
             CapAMNet(hidden=16, heads=4, peer_share=bad)  # type: ignore[arg-type]
+
+
+def test_capam_matched_reads_the_plain_rows_of_a_peer_share_network() -> None:
+    # The shipped CapAM has the peer share (session 28); the matched incentive weights edges
+    # with every robot's plain distribution (the matching does the share's work), so it
+    # plays exactly as with the same network before its graft (dp106k), while CapAM alone
+    # decides with the share.
+    shared, plain = CapAMIncentive(), CapAMIncentive("dp106k")
+    assert shared.net.peer_share and not plain.net.peer_share
+    moved = 0
+    for state, robot in random_states(40, 6, 4, seed=51):
+        np.testing.assert_array_equal(shared.weights(state), plain.weights(state))
+        alone = CapAMPolicy().log_probs(state, robot)
+        before = CapAMPolicy("dp106k").log_probs(state, robot)
+        moved += int(not np.allclose(alone, before, equal_nan=True))
+    assert moved >= 1

@@ -34,6 +34,7 @@ def test_shipped_bigcam_beats_random_on_its_training_size():
         ("bigcam", "prior2400k"),
         ("bigcam", "prior1m"),
         ("bigcam", "prior434k"),
+        ("capam", "dp106k"),
         ("capam", "ppo197k"),
         ("capam", "distil"),
         ("capam", "ft"),
@@ -45,9 +46,11 @@ def test_every_shipped_model_is_a_named_checkpoint(name, checkpoint):
     assert checkpoint in models and models[checkpoint] != models["default"]
     old, new = load_checkpoint(models[checkpoint]), load_checkpoint(models["default"])
     assert old.model == new.model == name
-    # the same network, or one with opt-in weights added (CapAM's distance prior since session 26)
+    # the same network, or one with opt-in weights added (CapAM's distance prior since session
+    # 26, its peer share since session 28: the same trained weights, another architecture)
     assert set(old.weights) <= set(new.weights)
-    assert any(not torch.equal(old.weights[k], new.weights[k]) for k in old.weights)
+    changed = any(not torch.equal(old.weights[k], new.weights[k]) for k in old.weights)
+    assert changed or old.arch != new.arch
     episode = Allocator(name, checkpoint=checkpoint).run(generate_scenario(30, 4, seed=11))
     check_trace(episode.to_trace())
     assert episode.policy_calls > 0
