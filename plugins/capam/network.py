@@ -54,6 +54,16 @@ MAX_DISTANCE_HEAD = 100.0
 MAX_PEER_SHARE = 10.0
 
 
+def check_gain(key: str, value: float, top: float, *, positive: bool = False) -> float:
+    """An opt-in architecture number (a gain or a scale) as a float, checked: from 0 (above 0
+    if ``positive``) up to ``top``; a ValueError naming ``key`` otherwise."""
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not number or not (value > 0.0 if positive else value >= 0.0) or not value <= top:
+        bound = "above 0, up to" if positive else "from 0 to"
+        raise ValueError(f"capam architecture: {key} = {value!r} must be a number {bound} {top:g}")
+    return float(value)
+
+
 def peer_share(own: torch.Tensor, every: torch.Tensor, gain: torch.Tensor) -> torch.Tensor:
     """The decider's task log-probabilities with its share of each task over the robots.
 
@@ -185,50 +195,26 @@ class CapAMNet(nn.Module):
         if prior != "none":  # the paper's networks keep their architecture dict as it was
             self.arch["prior"] = prior
         if distance_prior is not None:
-            if (
-                isinstance(distance_prior, bool)
-                or not isinstance(distance_prior, (int, float))
-                or not 0.0 <= distance_prior <= MAX_DISTANCE_PRIOR
-            ):
-                raise ValueError(
-                    f"capam architecture: distance_prior = {distance_prior!r} must be a number "
-                    f"from 0 to {MAX_DISTANCE_PRIOR:g}"
-                )
-            self.arch["distance_prior"] = float(distance_prior)
+            self.arch["distance_prior"] = check_gain(
+                "distance_prior", distance_prior, MAX_DISTANCE_PRIOR
+            )
             self.distance_gain = nn.Parameter(torch.tensor(float(distance_prior)))
         self.distance_prior = distance_prior is not None
         #: The output scale K of the distance prior's context head (0: no head).
         self.distance_head_scale = 0.0
         if distance_head is not None:
-            if (
-                isinstance(distance_head, bool)
-                or not isinstance(distance_head, (int, float))
-                or not 0.0 < distance_head <= MAX_DISTANCE_HEAD
-            ):
-                raise ValueError(
-                    f"capam architecture: distance_head = {distance_head!r} must be a number "
-                    f"above 0, up to {MAX_DISTANCE_HEAD:g}"
-                )
+            scale = check_gain("distance_head", distance_head, MAX_DISTANCE_HEAD, positive=True)
             if distance_prior is None:
                 raise ValueError(
                     "capam architecture: distance_head needs distance_prior (the gain it scales)"
                 )
-            self.arch["distance_head"] = float(distance_head)
-            self.distance_head_scale = float(distance_head)
+            self.arch["distance_head"] = scale
+            self.distance_head_scale = scale
             self.distance_head = nn.Linear(hidden, 1)
             nn.init.zeros_(self.distance_head.weight)
             nn.init.zeros_(self.distance_head.bias)
         if peer_share is not None:
-            if (
-                isinstance(peer_share, bool)
-                or not isinstance(peer_share, (int, float))
-                or not 0.0 <= peer_share <= MAX_PEER_SHARE
-            ):
-                raise ValueError(
-                    f"capam architecture: peer_share = {peer_share!r} must be a number "
-                    f"from 0 to {MAX_PEER_SHARE:g}"
-                )
-            self.arch["peer_share"] = float(peer_share)
+            self.arch["peer_share"] = check_gain("peer_share", peer_share, MAX_PEER_SHARE)
             self.peer_gain = nn.Parameter(torch.tensor(float(peer_share)))
         self.peer_share = peer_share is not None
         self.prior = prior
