@@ -95,14 +95,20 @@ def test_equivariance_under_task_and_robot_permutations(net: CapAMNet) -> None:
         torch.testing.assert_close(value_r, value, rtol=1e-5, atol=1e-5)
 
 
-def test_padded_batch_equals_single_states(net: CapAMNet) -> None:
+def padded_batch() -> tuple[ModelInputs, tuple[TrainingEnv, TrainingEnv]]:
+    """Two reset training envs padded to one batch (30 / 5 and 18 / 3 in 30 / 5), and the envs."""
     env = TrainingEnv(30, 5)
     small = TrainingEnv(30, 5)
     small.env = type(small.env)(18, 3, max_tasks=30, max_robots=5)
     obs = [env.reset(seed=1)[0], small.reset(seed=2)[0]]
     batch = {k: torch.as_tensor(np.stack([o[k] for o in obs])) for k in obs[0]}
+    return from_observation(batch), (env, small)
+
+
+def test_padded_batch_equals_single_states(net: CapAMNet) -> None:
+    x, (env, small) = padded_batch()
     with torch.no_grad():
-        logp, _ = net(from_observation(batch))
+        logp, _ = net(x)
         for i, e in enumerate((env, small)):
             alone = CapAMPolicy(network=net).log_probs(e.state, e.state.robot)
             n = e.state.n_tasks
@@ -445,6 +451,13 @@ def test_the_distance_prior_favours_near_tasks_in_any_units() -> None:
             CapAMNet(hidden=16, heads=4, distance_prior=bad)  # type: ignore[arg-type]
 
 
+def grafted(source: CapAMNet, **arch: float) -> tuple[CapAMNet, list[str]]:
+    """A small CapAMNet with the opt-in ``arch`` keys, filled with ``source``'s weights; and
+    the weights it has that ``source`` lacks (what a graft adds)."""
+    net = CapAMNet(hidden=16, heads=4, **arch).eval()  # type: ignore[arg-type]
+    return net, sorted(net.load_state_dict(source.state_dict(), strict=False).missing_keys)
+
+
 def test_the_distance_head_makes_the_gain_depend_on_the_state() -> None:
     # distance_head=K: the decider's gain is distance_gain * exp(K * w . context), the head w
     # starting at zero: a fresh head decides bit for bit as the network without it; a trained
@@ -452,10 +465,9 @@ def test_the_distance_head_makes_the_gain_depend_on_the_state() -> None:
     # the head; the head needs the prior and a scale in (0, 100].
     torch.manual_seed(5)
     prior = CapAMNet(hidden=16, heads=4, distance_prior=2.0).eval()
-    head = CapAMNet(hidden=16, heads=4, distance_prior=2.0, distance_head=1.0).eval()
+    head, missing = grafted(prior, distance_prior=2.0, distance_head=1.0)
     assert head.arch["distance_head"] == 1.0 and "distance_head" not in prior.arch
-    missing = head.load_state_dict(prior.state_dict(), strict=False).missing_keys
-    assert sorted(missing) == ["distance_head.bias", "distance_head.weight"]
+    assert missing == ["distance_head.bias", "distance_head.weight"]
     states = list(random_states(40, 6, 6, seed=31))
     for state, robot in states:
         x = from_state(state, robot)
@@ -507,9 +519,8 @@ def test_the_peer_share_is_the_deciders_share_of_each_task() -> None:
     # bad gains are refused, naming the key.
     torch.manual_seed(7)
     plain = CapAMNet(hidden=16, heads=4, distance_prior=2.0).eval()
-    shared = CapAMNet(hidden=16, heads=4, distance_prior=2.0, peer_share=0.0).eval()
+    shared, missing = grafted(plain, distance_prior=2.0, peer_share=0.0)
     assert shared.arch["peer_share"] == 0.0 and "peer_share" not in plain.arch
-    missing = shared.load_state_dict(plain.state_dict(), strict=False).missing_keys
     assert missing == ["peer_gain"]
     states = list(random_states(40, 6, 6, seed=41))
     for state, robot in states:
@@ -539,18 +550,15 @@ def test_the_peer_share_is_the_deciders_share_of_each_task() -> None:
         np.testing.assert_allclose(own[finite], expected[finite], rtol=1e-4, atol=1e-4)
         contested += int((share[feasible] < -0.1).any())
     assert contested >= 3  # the formula was checked where it moves the logits
-    env, small = TrainingEnv(30, 5), TrainingEnv(30, 5)
-    small.env = type(small.env)(18, 3, max_tasks=30, max_robots=5)
-    obs = [env.reset(seed=1)[0], small.reset(seed=2)[0]]
-    batch = {k: torch.as_tensor(np.stack([o[k] for o in obs])) for k in obs[0]}
+    x, envs = padded_batch()
     with torch.no_grad():
-        logp, _ = shared(from_observation(batch))
-    for i, e in enumerate((env, small)):
+        logp, _ = shared(x)
+    for i, e in enumerate(envs):
         alone = policy.log_probs(e.state, e.state.robot)
         finite = np.isfinite(alone)
         got = logp[i, : e.state.n_tasks + 1].double().numpy()
         np.testing.assert_allclose(got[finite], alone[finite], rtol=1e-5, atol=1e-5)
-    logp, _ = shared.train()(from_observation(batch))
+    logp, _ = shared.train()(x)
     logp[torch.isfinite(logp)].sum().backward()
     grad = shared.peer_gain.grad
     assert grad is not None and torch.isfinite(grad) and grad != 0
