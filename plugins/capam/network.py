@@ -15,6 +15,10 @@ With ``prior="expert"`` (opt-in; observation v1) the logits get a bonus on the e
 the pointer's score projection starts at zero, so that an untrained network gives the expert's
 action probability sigmoid(g) = 0.88 at any size (the rest shared by the other actions) and
 PPO learns corrections (docs/learned.md, "The expert prior").
+
+With ``distance_prior`` (opt-in) the task logits get a learned ``-g log(d / mean d)``; with
+``peer_share`` (opt-in) the decider's log-probabilities get ``b`` times its share of each task
+among every robot's own distribution (:func:`peer_share`; docs/learned.md).
 """
 
 from __future__ import annotations
