@@ -17,7 +17,7 @@ decision); the full tables go to ``report.md``.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from mrta.bench import paper
@@ -60,6 +60,28 @@ def _table(
     return "\n".join(lines)
 
 
+def _size_table(
+    records: Sequence[Mapping[str, Any]],
+    sizes: Sequence[Size],
+    allocators: Sequence[str],
+    labels: Labels,
+    cell: Callable[[Mapping[str, Any]], str],
+) -> str:
+    """One row per size (N_T, N_R), one column per method: ``cell`` of the method's record of
+    that size, a dash where it has no episodes."""
+    by = {(r["size"], r["allocator"]): r for r in records}
+    rows = [
+        [str(s.n_tasks), str(s.n_robots)]
+        + [cell(by[(s.label, m)]) if by[(s.label, m)]["n"] else DASH for m in allocators]
+        for s in sizes
+    ]
+    return _table(
+        ["N_T", "N_R"] + [label(m, labels) for m in allocators],
+        rows,
+        ["--:", "--:"] + ["--:"] * len(allocators),
+    )
+
+
 def mean_table(
     completion: Sequence[Mapping[str, Any]],
     sizes: Sequence[Size],
@@ -67,18 +89,8 @@ def mean_table(
     labels: Labels = None,
 ) -> str:
     """% completion, mean +- std, one row per size, one column per method."""
-    by = {(c["size"], c["allocator"]): c for c in completion}
-    rows = []
-    for s in sizes:
-        cells = []
-        for m in allocators:
-            c = by[(s.label, m)]
-            cells.append(f"{_pct(c['mean'])} ± {_pct(c['std'])}" if c["n"] else DASH)
-        rows.append([str(s.n_tasks), str(s.n_robots), *cells])
-    return _table(
-        ["N_T", "N_R"] + [label(m, labels) for m in allocators],
-        rows,
-        ["--:", "--:"] + ["--:"] * len(allocators),
+    return _size_table(
+        completion, sizes, allocators, labels, lambda c: f"{_pct(c['mean'])} ± {_pct(c['std'])}"
     )
 
 
@@ -168,20 +180,7 @@ def decision_ms_table(
     labels: Labels = None,
 ) -> str:
     """Mean time per allocator call, ms, one row per size, one column per method."""
-    by = {(t["size"], t["allocator"]): t for t in timing}
-    rows = [
-        [str(s.n_tasks), str(s.n_robots)]
-        + [
-            _g(1e3 * by[(s.label, m)]["per_decision_s"]) if by[(s.label, m)]["n"] else DASH
-            for m in allocators
-        ]
-        for s in sizes
-    ]
-    return _table(
-        ["N_T", "N_R"] + [label(m, labels) for m in allocators],
-        rows,
-        ["--:", "--:"] + ["--:"] * len(allocators),
-    )
+    return _size_table(timing, sizes, allocators, labels, lambda t: _g(1e3 * t["per_decision_s"]))
 
 
 def calls_table(
@@ -191,21 +190,12 @@ def calls_table(
     labels: Labels = None,
 ) -> str:
     """Mean decisions per episode, with the allocator calls among them in parentheses."""
-    by = {(t["size"], t["allocator"]): t for t in timing}
-    rows = [
-        [str(s.n_tasks), str(s.n_robots)]
-        + [
-            f"{by[(s.label, m)]['decisions']:.0f} ({by[(s.label, m)]['policy_calls']:.0f})"
-            if by[(s.label, m)]["n"]
-            else DASH
-            for m in allocators
-        ]
-        for s in sizes
-    ]
-    return _table(
-        ["N_T", "N_R"] + [label(m, labels) for m in allocators],
-        rows,
-        ["--:", "--:"] + ["--:"] * len(allocators),
+    return _size_table(
+        timing,
+        sizes,
+        allocators,
+        labels,
+        lambda t: f"{t['decisions']:.0f} ({t['policy_calls']:.0f})",
     )
 
 
