@@ -13,7 +13,8 @@ interval and the paired t-test's p. Prints a Markdown table and draws the curve.
 A checkpoint is known by its training steps (the first file that holds a step count wins; give
 the files oldest first); `--exclude TEXT` leaves out checkpoints whose path contains TEXT (an
 older model validated alongside), `--groups` picks the groups (default: those every checkpoint
-has).
+has), `--start TEXT` places the checkpoint whose path contains TEXT at 0 steps: the model a
+run started from (`--init-from`), whose file records the steps of its own run.
 """
 
 from __future__ import annotations
@@ -44,10 +45,11 @@ class Point:
 
 
 def read_runs(
-    paths: Sequence[Path], reference: str, exclude: Sequence[str] = ()
+    paths: Sequence[Path], reference: str, exclude: Sequence[str] = (), start: str | None = None
 ) -> dict[int, tuple[str, dict[tuple[str, str], float]]]:
     """Per training step count: (checkpoint path, {(group, scenario): candidate - reference})
-    in completion fraction; the reference is paired within each file."""
+    in completion fraction; the reference is paired within each file. A checkpoint whose
+    path contains ``start`` is put at 0 steps (the run's starting model)."""
     runs: dict[int, tuple[str, dict[tuple[str, str], float]]] = {}
     for path in paths:
         rows = read_episodes(path)
@@ -68,11 +70,13 @@ def read_runs(
             if key not in ref:
                 raise ValueError(f"{path}: {key} has no {reference} episode to pair with")
             by_checkpoint.setdefault(name, {})[key] = float(r["completion_rate"]) - ref[key]
-            steps_of[name] = int(r["steps"])
+            steps_of[name] = 0 if start is not None and start in name else int(r["steps"])
         for name, diffs in by_checkpoint.items():
             runs.setdefault(steps_of[name], (name, diffs))
     if not runs:
         raise ValueError("no candidate checkpoints in the files given")
+    if start is not None and not any(start in name for name, _ in runs.values()):
+        raise ValueError(f"--start {start!r}: no checkpoint's path contains it")
     return runs
 
 
@@ -148,10 +152,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--reference", default="bigmrta", help="the paired allocator (bigmrta)")
     parser.add_argument("--groups", nargs="+", help="groups to use (default: the common ones)")
     parser.add_argument("--exclude", action="append", default=[], metavar="TEXT")
+    parser.add_argument(
+        "--start", metavar="TEXT", help="the checkpoint (path contains TEXT) placed at 0 steps"
+    )
     parser.add_argument("--out", type=Path, help="the plot (PNG)")
     args = parser.parse_args(argv)
     try:
-        runs = read_runs(args.files, args.reference, args.exclude)
+        runs = read_runs(args.files, args.reference, args.exclude, args.start)
         groups, points = trend(runs, args.groups)
     except (OSError, ValueError) as exc:
         print(f"validation_trend: {exc}", file=sys.stderr)

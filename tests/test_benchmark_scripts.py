@@ -196,6 +196,11 @@ def test_validation_trend_pairs_each_file_with_its_own_reference(tmp_path, capsy
     assert "| 7 | shipped.pt | 3 | -60.00 |" in printed and (tmp_path / "t.png").stat().st_size
     assert bench.main([str(early), "--reference", "capam"]) == 2
     assert "holds no episodes of the reference 'capam'" in capsys.readouterr().err
+    # --start: the model the run started from, whose file records its own run's steps, at 0
+    started = bench.read_runs([early, late], "bigmrta", start="shipped")
+    assert sorted(started) == [0, 100, 200] and started[0][0] == "old/shipped.pt"
+    assert bench.main([str(early), "--start", "nowhere"]) == 2
+    assert "--start 'nowhere': no checkpoint's path contains it" in capsys.readouterr().err
 
 
 def test_trip_stats_counts_trips_returns_and_waits_from_a_trace():
