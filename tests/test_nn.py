@@ -38,6 +38,19 @@ def test_similarity_adjacency_matches_the_core_formula() -> None:
     np.testing.assert_allclose(ours, numpy_adjacency(f[0].numpy()), rtol=1e-6, atol=1e-6)
 
 
+def test_similarity_adjacency_in_place_at_inference_is_the_same_bits() -> None:
+    # Without autograd the edge weights are formed in place; with it, out of place (cdist's
+    # backward reads its output). Both give the same bits, masked or not.
+    f = _features(3, 23, 5, seed=4)
+    for mask in (torch.ones(3, 23, dtype=torch.bool), torch.rand(3, 23) > 0.3):
+        graded = similarity_adjacency(f.clone().requires_grad_(), mask)
+        graded.sum().backward()  # the autograd path still differentiates
+        with torch.no_grad():
+            inferred = similarity_adjacency(f, mask)
+        assert torch.equal(inferred, graded.detach())
+        assert not inferred[~mask].any() and not inferred.transpose(1, 2)[~mask].any()
+
+
 def test_gcaps_layer_equals_the_concatenate_then_project_definition() -> None:
     torch.manual_seed(0)
     powers, hops, d_in, d_out, n = 3, 2, 5, 7, 11
