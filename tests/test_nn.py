@@ -42,7 +42,8 @@ def test_similarity_adjacency_in_place_at_inference_is_the_same_bits() -> None:
     # Without autograd the edge weights are formed in place; with it, out of place (cdist's
     # backward reads its output). Both give the same bits, masked or not.
     f = _features(3, 23, 5, seed=4)
-    for mask in (torch.ones(3, 23, dtype=torch.bool), torch.rand(3, 23) > 0.3):
+    some = torch.rand(3, 23, generator=torch.Generator().manual_seed(5)) > 0.3
+    for mask in (torch.ones(3, 23, dtype=torch.bool), some):
         graded = similarity_adjacency(f.clone().requires_grad_(), mask)
         graded.sum().backward()  # the autograd path still differentiates
         with torch.no_grad():

@@ -48,14 +48,15 @@ def similarity_adjacency(features: torch.Tensor, mask: torch.Tensor) -> torch.Te
         else "donot_use_mm_for_euclid_dist"
     )
     dist = torch.cdist(features, features, compute_mode=mode)
-    m = mask.to(dist.dtype)
     if torch.is_grad_enabled() and features.requires_grad:
-        adjacency = 1.0 / (1.0 + dist)  # cdist's backward reads its output: no in-place
-        return adjacency * m.unsqueeze(-1) * m.unsqueeze(-2)
-    # Inference (a decision, a rollout): the same operations in place, the same bits, without
-    # three more (B, N, N) tensors (a fifth of a CapAM decision's time at 1000 tasks).
+        m = mask.to(dist.dtype)  # cdist's backward reads its output: out of place
+        return (1.0 / (1.0 + dist)) * m.unsqueeze(-1) * m.unsqueeze(-2)
+    # No gradient through the weights (a decision, a rollout, an update on input features):
+    # the same operations in place, the same bits, without three more (B, N, N) tensors (a
+    # fifth of a CapAM decision's time at 1000 tasks).
     adjacency = dist.add_(1.0).reciprocal_()
     if not bool(mask.all()):
+        m = mask.to(adjacency.dtype)
         adjacency.mul_(m.unsqueeze(-1)).mul_(m.unsqueeze(-2))
     return adjacency
 
