@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import importlib.util
 import sys
@@ -594,6 +595,36 @@ def test_graft_adds_the_peer_share_to_a_trained_model(tmp_path):
     bad = tmp_path / "again.pt"
     assert bench.main([shipped, "--arch", "peer_share=1", "--out", str(bad)]) == 2
     assert not bad.exists()
+
+
+def test_graft_records_a_decision_time_setting(tmp_path, capsys):
+    # --decision expert_bonus=G: no weights, the setting in the file's training metadata,
+    # read by the CapAM plugin; an unknown key, a bad value or no key at all refused
+    import torch
+
+    from mrta.rl.checkpoint import decision_settings, load_checkpoint
+    from mrta_plugins.capam.policy import CapAMPolicy
+
+    bench = load("graft")
+    source = Path("plugins/capam/models/ppo197k.pt")
+    out = tmp_path / "bonus.pt"
+    assert bench.main([str(source), "--decision", "expert_bonus=8", "--out", str(out)]) == 0
+    assert f"wrote {out}" in capsys.readouterr().out
+    before, after = load_checkpoint(source, "capam"), load_checkpoint(out, "capam")
+    assert after.arch == before.arch and set(after.weights) == set(before.weights)
+    assert all(torch.equal(before.weights[k], after.weights[k]) for k in before.weights)
+    assert decision_settings(after) == {"expert_bonus": 8.0}
+    assert after.training["graft"]["decision"] == {"expert_bonus": 8}
+    assert CapAMPolicy(out).expert_bonus == 8.0
+    both = tmp_path / "both.pt"  # with an arch key too; the recorded setting kept
+    argv = [str(out), "--arch", "distance_prior=3", "--decision", "expert_bonus=2"]
+    assert bench.main([*argv, "--out", str(both)]) == 0
+    assert decision_settings(load_checkpoint(both, "capam")) == {"expert_bonus": 2.0}
+    for bad in (["--decision", "colour=1"], ["--decision", "expert_bonus=-1"], []):
+        with contextlib.suppress(SystemExit):
+            assert bench.main([str(source), *bad, "--out", str(tmp_path / "no.pt")]) == 2
+        assert not (tmp_path / "no.pt").exists()
+    assert "'colour' is not a decision-time setting (expert_bonus)" in capsys.readouterr().err
 
 
 def test_coordination_plays_incentives_with_and_without_their_matching(tmp_path, capsys):

@@ -582,3 +582,53 @@ def test_capam_matched_reads_the_plain_rows_of_a_peer_share_network() -> None:
         before = CapAMPolicy("dp106k").log_probs(state, robot)
         moved += int(not np.allclose(alone, before, equal_nan=True))
     assert moved >= 1
+
+
+def test_the_expert_bonus_moves_capam_toward_bigmrta(net: CapAMNet, tmp_path: Path) -> None:
+    from mrta.rl.checkpoint import decision_settings, load_checkpoint
+    from mrta_plugins.capam.policy import with_bonus
+
+    scenario = generate_scenario(30, 4, seed=4)
+    plain = Allocator(policy=CapAMPolicy(network=net)).run(scenario)
+    expert = Allocator("bigmrta").run(scenario)
+    assert plain.decisions != expert.decisions  # the untrained network is not the expert
+    runs = {
+        b: Allocator(policy=CapAMPolicy(network=net, expert_bonus=b)).run(scenario)
+        for b in (0.0, 1000.0)
+    }
+    assert runs[0.0].decisions == plain.decisions  # 0: the network alone
+    # a bonus beyond any log-probability gap: BiG-MRTA's action at every decision
+    assert [d["action"] for d in runs[1000.0].decisions] == [d["action"] for d in expert.decisions]
+    # the bonus is renormalised: log-probabilities still, the infeasible ones -inf
+    logp = np.array([np.log(0.5), np.log(0.25), np.log(0.25), -np.inf])
+    boosted = with_bonus(logp, 2, np.log(3.0))
+    assert np.allclose(np.exp(boosted), [1 / 3, 1 / 6, 1 / 2, 0.0])
+    assert with_bonus(logp, 3, 5.0) is logp  # an infeasible action changes nothing
+    # a checkpoint records it (no weights); the plugin option overrides it
+    path = save_checkpoint(tmp_path / "bonus.pt", model_checkpoint(net))
+    checkpoint = load_checkpoint(path)
+    checkpoint.training["decision"] = {"expert_bonus": 1000}
+    recorded = save_checkpoint(tmp_path / "recorded.pt", checkpoint)
+    assert decision_settings(load_checkpoint(recorded)) == {"expert_bonus": 1000.0}
+    policy = CapAMPolicy(recorded)
+    assert policy.expert_bonus == 1000.0 and "expert_bonus=1000" in repr(policy)
+    assert Allocator("capam", checkpoint=str(recorded)).run(scenario).decisions == (
+        runs[1000.0].decisions
+    )
+    overruled = Allocator("capam", checkpoint=str(recorded), expert_bonus=0).run(scenario)
+    assert overruled.decisions == plain.decisions
+    assert CapAMPolicy(path).expert_bonus == 0.0  # a file without it: the network alone
+
+
+def test_a_bad_expert_bonus_is_a_value_error(net: CapAMNet, tmp_path: Path) -> None:
+    from mrta.rl.checkpoint import load_checkpoint
+
+    for bad in (-1, 1e4, "8", True, float("nan")):
+        with pytest.raises(ValueError, match="expert_bonus"):
+            CapAMPolicy(network=net, expert_bonus=bad)  # type: ignore[arg-type]
+    checkpoint = load_checkpoint(save_checkpoint(tmp_path / "a.pt", model_checkpoint(net)))
+    for bad_setting in ({"expert_bonus": "high"}, {"expert_bonus": None}, [8]):
+        checkpoint.training["decision"] = bad_setting
+        path = save_checkpoint(tmp_path / "bad.pt", checkpoint)
+        with pytest.raises(ValueError, match=r"training\.decision"):
+            CapAMPolicy(path)

@@ -34,6 +34,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import math
 import os
 import pickle
 import re
@@ -338,7 +339,27 @@ def build_network(
     #: The units the network was trained in (``mrta train --units``; "paper" before there was a
     #: choice): what a plugin's ``units="auto"`` reads.
     setattr(net, "units", trained_units(checkpoint))  # noqa: B010 - nn.Module typing
+    #: The decision-time settings the file asks of the plugin that plays it (``decision``).
+    setattr(net, "decision", decision_settings(checkpoint, source))  # noqa: B010
     return net.eval()
+
+
+def decision_settings(checkpoint: Checkpoint, source: str = "checkpoint") -> dict[str, float]:
+    """The decision-time settings a checkpoint records for the plugin that plays it (its
+    training metadata's ``decision``, such as CapAM's ``expert_bonus``; ``{}`` where it has
+    none): numbers a plugin option of the same name overrides, not weights, so that PPO from
+    the file (``--init-from``) trains the network without them. A ValueError naming the key if
+    one is not a finite number."""
+    settings = checkpoint.training.get("decision", {})
+    if not isinstance(settings, dict):
+        raise ValueError(f"{source}: training.decision must be a dict, got {settings!r}")
+    out: dict[str, float] = {}
+    for key, value in settings.items():
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if not number or not math.isfinite(value):
+            raise ValueError(f"{source}: training.decision.{key} = {value!r} is not a number")
+        out[str(key)] = float(value)
+    return out
 
 
 def trained_units(checkpoint: Checkpoint) -> str:

@@ -32,6 +32,7 @@ def create(
     sample: bool = False,
     threads: int | None = 1,
     units: Literal["auto", "paper", "scenario"] = "auto",
+    expert_bonus: float | None = None,
 ) -> Policy:
     """Build the CapAM policy (see :class:`mrta_plugins.capam.policy.CapAMPolicy`; one torch
     thread unless asked, as bigcam)."""
@@ -39,7 +40,14 @@ def create(
         from mrta_plugins.capam.policy import CapAMPolicy
     except ImportError as exc:
         raise ValueError(f"capam needs torch (pip install 'mrta[rl]'): {exc}") from None
-    return CapAMPolicy(checkpoint, network=network, sample=sample, threads=threads, units=units)
+    return CapAMPolicy(
+        checkpoint,
+        network=network,
+        sample=sample,
+        threads=threads,
+        units=units,
+        expert_bonus=expert_bonus,
+    )
 
 
 def create_matched(

@@ -168,6 +168,9 @@ class CapAMNet(nn.Module):
         "distance_head": ("distance_head.weight", "distance_head.bias"),
         "peer_share": ("peer_gain",),
     }
+    #: Decision-time settings a checkpoint may record for the CapAM policy (no weights:
+    #: mrta.rl.checkpoint.decision_settings; the plugin option of the same name overrides).
+    DECISIONS: ClassVar[tuple[str, ...]] = ("expert_bonus",)
 
     def __init__(
         self,

@@ -4,7 +4,7 @@ robot."""
 from __future__ import annotations
 
 import os
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import torch
@@ -14,8 +14,15 @@ from mrta.nn.inputs import TaskCache, check_units, live_inputs, set_threads
 from mrta.rl.checkpoint import load_network, resolve_checkpoint
 from mrta_plugins.capam.network import CapAMNet, CapAMTasks
 
+if TYPE_CHECKING:
+    from mrta.allocator import Allocator
+
 #: The package whose ``models/`` folder holds the shipped checkpoints.
 PACKAGE = "mrta_plugins.capam"
+#: The allocator whose action ``expert_bonus`` favours.
+EXPERT = "bigmrta"
+#: The largest ``expert_bonus`` (nats); from about 100 on, CapAM plays BiG-MRTA's action.
+MAX_EXPERT_BONUS = 1000.0
 
 
 def capam_network(
@@ -34,6 +41,28 @@ def capam_network(
     return network.eval()
 
 
+def check_expert_bonus(value: object) -> float:
+    """``expert_bonus`` as a float from 0 to :data:`MAX_EXPERT_BONUS`; a ValueError naming it
+    otherwise."""
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not number or not 0.0 <= float(value) <= MAX_EXPERT_BONUS:  # type: ignore[arg-type]
+        raise ValueError(
+            f"expert_bonus: {value!r} must be a number from 0 to {MAX_EXPERT_BONUS:g} (nats)"
+        )
+    return float(value)  # type: ignore[arg-type]
+
+
+def with_bonus(logp: np.ndarray, action: int, bonus: float) -> np.ndarray:
+    """Log-probabilities ``logp`` (-inf where infeasible) with ``bonus`` nats on ``action``,
+    normalised again; an infeasible ``action`` changes nothing."""
+    if not np.isfinite(logp[action]):
+        return logp
+    out = logp.copy()
+    out[action] += bonus
+    top = out[np.isfinite(out)].max()
+    return out - (top + np.log(np.exp(out - top).sum()))
+
+
 class CapAMPolicy(Policy[TransportState]):
     """CapAM: the most probable action of the network (or a sample, ``sample=True``).
 
@@ -49,6 +78,13 @@ class CapAMPolicy(Policy[TransportState]):
             numbers are read as the paper's km, s and demand units; ``"scenario"`` (a v0
             network only): its own scales are mapped into the paper's first
             (:func:`mrta.features.units_v0`), for instances in other units.
+        expert_bonus: nats added to the log-probability of BiG-MRTA's action for the robot
+            (its task in BiG-MRTA's matching of the same state, or the depot), the result
+            normalised again: the network overrules the expert only where it prefers another
+            action by more than the bonus (0: the network alone; large: BiG-MRTA wherever
+            its action is feasible). None (default): the value the checkpoint records
+            (:func:`mrta.rl.checkpoint.decision_settings`; 0 if none). docs/learned.md,
+            "The expert bonus".
     """
 
     name = "capam"
@@ -62,22 +98,35 @@ class CapAMPolicy(Policy[TransportState]):
         sample: bool = False,
         threads: int | None = None,
         units: str = "auto",
+        expert_bonus: float | None = None,
     ) -> None:
         self.net = capam_network(checkpoint, network, threads)
         #: The observation version the network reads (its feature widths; docs/env.md).
         self.observation: str = self.net.observation
         self.units = check_units(units, self.observation, getattr(self.net, "units", "paper"))
+        if expert_bonus is None:
+            expert_bonus = getattr(self.net, "decision", {}).get("expert_bonus", 0.0)
+        #: Nats on BiG-MRTA's action (0: the network decides alone).
+        self.expert_bonus = check_expert_bonus(expert_bonus)
         self.sample = bool(sample)
         self.rng = np.random.default_rng(0)
         self._tasks = TaskCache()
+        self._expert: Allocator | None = None
+        if self.expert_bonus:
+            from mrta.allocator import Allocator
+
+            self._expert = Allocator(EXPERT)
 
     def __repr__(self) -> str:
         units = f", units={self.units!r}" if self.units != "paper" else ""
-        return f"CapAMPolicy(hidden={self.net.arch['hidden']}, sample={self.sample}{units})"
+        bonus = f", expert_bonus={self.expert_bonus:g}" if self.expert_bonus else ""
+        return f"CapAMPolicy(hidden={self.net.arch['hidden']}, sample={self.sample}{units}{bonus})"
 
     def reset(self, scenario: Any, rng: np.random.Generator) -> None:
         self.rng = rng
         self._tasks.clear()
+        if self._expert is not None:  # its own generator: the episode's draws stay CapAM's
+            self._expert.reset(scenario, np.random.default_rng(0))
 
     def log_probs(self, state: TransportState, robot: int) -> np.ndarray:
         """(1 + N_T,) log-probabilities of ``robot``'s actions (-inf where infeasible)."""
@@ -88,6 +137,8 @@ class CapAMPolicy(Policy[TransportState]):
         out = np.full(1 + state.n_tasks, -np.inf)
         out[0] = float(logp[0, 0])
         out[1 + live.numpy()] = logp[0, 1:].double().numpy()
+        if self._expert is not None:
+            out = with_bonus(out, self._expert.decide(state, robot), self.expert_bonus)
         return out
 
     def decide(self, state: TransportState, robot: int) -> int:
