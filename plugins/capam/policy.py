@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import torch
+from scipy.special import logsumexp
 
 from mrta.interfaces import DEPOT, Policy, TransportState
 from mrta.nn.inputs import TaskCache, check_units, live_inputs, set_threads
@@ -59,8 +60,7 @@ def with_bonus(logp: np.ndarray, action: int, bonus: float) -> np.ndarray:
         return logp
     out = logp.copy()
     out[action] += bonus
-    top = out[np.isfinite(out)].max()
-    return out - (top + np.log(np.exp(out - top).sum()))
+    return out - logsumexp(out)
 
 
 class CapAMPolicy(Policy[TransportState]):
