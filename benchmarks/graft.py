@@ -19,7 +19,7 @@ the network's ``DECISIONS``, such as CapAM's ``expert_bonus`` (docs/learned.md, 
 bonus"):
 
     python benchmarks/graft.py plugins/capam/models/default.pt --decision expert_bonus=8 \
-        --out runs/capam-eb8.pt
+        --decision expert_bonus_min_trip=0 --out runs/capam-eb8.pt
 """
 
 from __future__ import annotations

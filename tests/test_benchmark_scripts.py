@@ -624,7 +624,8 @@ def test_graft_records_a_decision_time_setting(tmp_path, capsys):
         with contextlib.suppress(SystemExit):
             assert bench.main([str(source), *bad, "--out", str(tmp_path / "no.pt")]) == 2
         assert not (tmp_path / "no.pt").exists()
-    assert "'colour' is not a decision-time setting (expert_bonus)" in capsys.readouterr().err
+    known = "(expert_bonus, expert_bonus_min_trip)"
+    assert f"'colour' is not a decision-time setting {known}" in capsys.readouterr().err
 
 
 def test_coordination_plays_incentives_with_and_without_their_matching(tmp_path, capsys):

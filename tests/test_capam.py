@@ -620,6 +620,58 @@ def test_the_expert_bonus_moves_capam_toward_bigmrta(net: CapAMNet, tmp_path: Pa
     assert CapAMPolicy(path).expert_bonus == 0.0  # a file without it: the network alone
 
 
+def test_the_trip_gate_applies_the_bonus_only_where_a_payload_holds_many_tasks(
+    net: CapAMNet, tmp_path: Path
+) -> None:
+    from types import SimpleNamespace
+
+    from mrta import CollectiveTransport
+    from mrta.rl.checkpoint import decision_settings, load_checkpoint
+    from mrta_plugins.capam.policy import trip_tasks
+
+    # trip_tasks: the decider's C_max over the mean demand of the released tasks, online
+    scenario = generate_scenario(40, 4, seed=6, capacity=(3, 9), release_fraction=0.5)
+    state = CollectiveTransport().reset(scenario)
+    released = scenario.demand[state.task_released]
+    assert 0 < released.size < scenario.n_tasks  # some tasks are not known yet
+    for robot in range(scenario.n_robots):
+        want = scenario.robot_capacity[robot] / released.mean()
+        assert trip_tasks(state, robot) == pytest.approx(want)
+    none_known = SimpleNamespace(scenario=scenario, task_released=np.zeros(40, dtype=bool))
+    assert trip_tasks(none_known, 0) == float("inf")  # type: ignore[arg-type]
+    # a paper scenario (payload 6, demand 1-10: about one task a trip) and the same tasks with
+    # a payload of 60 (about ten a trip): with the gate at 3, the bonus plays BiG-MRTA only
+    # on the second; with the gate at 0 (the default) on both
+    short = generate_scenario(30, 4, seed=4)
+    long = generate_scenario(30, 4, seed=4, capacity=60, range=12.0)
+    for s, gated in ((short, False), (long, True)):
+        plain = Allocator(policy=CapAMPolicy(network=net)).run(s).decisions
+        expert = [d["action"] for d in Allocator("bigmrta").run(s).decisions]
+        assert [d["action"] for d in plain] != expert
+        always = CapAMPolicy(network=net, expert_bonus=1000)
+        assert [d["action"] for d in Allocator(policy=always).run(s).decisions] == expert
+        gate = CapAMPolicy(network=net, expert_bonus=1000, expert_bonus_min_trip=3)
+        played = Allocator(policy=gate).run(s).decisions
+        assert [d["action"] for d in played] == (expert if gated else [d["action"] for d in plain])
+    # a checkpoint records the gate beside the bonus; the options override either
+    checkpoint = load_checkpoint(save_checkpoint(tmp_path / "g.pt", model_checkpoint(net)))
+    checkpoint.training["decision"] = {"expert_bonus": 1000, "expert_bonus_min_trip": 3}
+    path = save_checkpoint(tmp_path / "gated.pt", checkpoint)
+    assert decision_settings(load_checkpoint(path))["expert_bonus_min_trip"] == 3.0
+    policy = CapAMPolicy(path)
+    assert policy.expert_bonus_min_trip == 3.0 and "expert_bonus_min_trip=3" in repr(policy)
+    assert Allocator("capam", checkpoint=str(path)).run(short).decisions == (
+        Allocator(policy=CapAMPolicy(network=net)).run(short).decisions
+    )
+    ungated = Allocator("capam", checkpoint=str(path), expert_bonus_min_trip=0).run(short)
+    assert [d["action"] for d in ungated.decisions] == [
+        d["action"] for d in Allocator("bigmrta").run(short).decisions
+    ]
+    for bad in (-1, "3", True, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="expert_bonus_min_trip"):
+            CapAMPolicy(network=net, expert_bonus_min_trip=bad)  # type: ignore[arg-type]
+
+
 def test_a_bad_expert_bonus_is_a_value_error(net: CapAMNet, tmp_path: Path) -> None:
     from mrta.rl.checkpoint import load_checkpoint
 

@@ -33,6 +33,7 @@ def create(
     threads: int | None = 1,
     units: Literal["auto", "paper", "scenario"] = "auto",
     expert_bonus: float | None = None,
+    expert_bonus_min_trip: float | None = None,
 ) -> Policy:
     """Build the CapAM policy (see :class:`mrta_plugins.capam.policy.CapAMPolicy`; one torch
     thread unless asked, as bigcam)."""
@@ -47,6 +48,7 @@ def create(
         threads=threads,
         units=units,
         expert_bonus=expert_bonus,
+        expert_bonus_min_trip=expert_bonus_min_trip,
     )
 
 

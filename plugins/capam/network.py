@@ -170,7 +170,7 @@ class CapAMNet(nn.Module):
     }
     #: Decision-time settings a checkpoint may record for the CapAM policy (no weights:
     #: mrta.rl.checkpoint.decision_settings; the plugin option of the same name overrides).
-    DECISIONS: ClassVar[tuple[str, ...]] = ("expert_bonus",)
+    DECISIONS: ClassVar[tuple[str, ...]] = ("expert_bonus", "expert_bonus_min_trip")
 
     def __init__(
         self,

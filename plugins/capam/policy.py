@@ -53,6 +53,25 @@ def check_expert_bonus(value: object) -> float:
     return float(value)  # type: ignore[arg-type]
 
 
+def check_min_trip(value: object) -> float:
+    """``expert_bonus_min_trip`` as a finite float >= 0; a ValueError naming it otherwise."""
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not number or not 0.0 <= float(value) < float("inf"):  # type: ignore[arg-type]
+        raise ValueError(
+            f"expert_bonus_min_trip: {value!r} must be a number >= 0 (mean task demands)"
+        )
+    return float(value)  # type: ignore[arg-type]
+
+
+def trip_tasks(state: TransportState, robot: int) -> float:
+    """How many mean task demands ``robot``'s payload C_max holds: its capacity over the mean
+    demand of the tasks released so far (known information only; inf before any release)."""
+    demand = state.scenario.demand[state.task_released]
+    if not demand.size:
+        return float("inf")
+    return float(state.scenario.robot_capacity[robot]) * demand.size / float(demand.sum())
+
+
 def with_bonus(logp: np.ndarray, action: int, bonus: float) -> np.ndarray:
     """Log-probabilities ``logp`` (-inf where infeasible) with ``bonus`` nats on ``action``,
     normalised again; an infeasible ``action`` changes nothing."""
@@ -85,6 +104,11 @@ class CapAMPolicy(Policy[TransportState]):
             its action is feasible). None (default): the value the checkpoint records
             (:func:`mrta.rl.checkpoint.decision_settings`; 0 if none). docs/learned.md,
             "The expert bonus".
+        expert_bonus_min_trip: the bonus applies only at decisions where the deciding
+            robot's payload holds at least this many mean task demands (its C_max over the
+            mean demand of the released tasks: :func:`trip_tasks`), the regime where a trip
+            serves many tasks; 0: at every decision. None (default): the value the checkpoint
+            records (0 if none).
     """
 
     name = "capam"
@@ -99,15 +123,21 @@ class CapAMPolicy(Policy[TransportState]):
         threads: int | None = None,
         units: str = "auto",
         expert_bonus: float | None = None,
+        expert_bonus_min_trip: float | None = None,
     ) -> None:
         self.net = capam_network(checkpoint, network, threads)
         #: The observation version the network reads (its feature widths; docs/env.md).
         self.observation: str = self.net.observation
         self.units = check_units(units, self.observation, getattr(self.net, "units", "paper"))
+        recorded = getattr(self.net, "decision", {})
         if expert_bonus is None:
-            expert_bonus = getattr(self.net, "decision", {}).get("expert_bonus", 0.0)
+            expert_bonus = recorded.get("expert_bonus", 0.0)
+        if expert_bonus_min_trip is None:
+            expert_bonus_min_trip = recorded.get("expert_bonus_min_trip", 0.0)
         #: Nats on BiG-MRTA's action (0: the network decides alone).
         self.expert_bonus = check_expert_bonus(expert_bonus)
+        #: The smallest trip, in mean task demands, at which the bonus applies (0: always).
+        self.expert_bonus_min_trip = check_min_trip(expert_bonus_min_trip)
         self.sample = bool(sample)
         self.rng = np.random.default_rng(0)
         self._tasks = TaskCache()
@@ -120,6 +150,8 @@ class CapAMPolicy(Policy[TransportState]):
     def __repr__(self) -> str:
         units = f", units={self.units!r}" if self.units != "paper" else ""
         bonus = f", expert_bonus={self.expert_bonus:g}" if self.expert_bonus else ""
+        if self.expert_bonus and self.expert_bonus_min_trip:
+            bonus += f", expert_bonus_min_trip={self.expert_bonus_min_trip:g}"
         return f"CapAMPolicy(hidden={self.net.arch['hidden']}, sample={self.sample}{units}{bonus})"
 
     def reset(self, scenario: Any, rng: np.random.Generator) -> None:
@@ -137,7 +169,7 @@ class CapAMPolicy(Policy[TransportState]):
         out = np.full(1 + state.n_tasks, -np.inf)
         out[0] = float(logp[0, 0])
         out[1 + live.numpy()] = logp[0, 1:].double().numpy()
-        if self._expert is not None:
+        if self._expert is not None and trip_tasks(state, robot) >= self.expert_bonus_min_trip:
             out = with_bonus(out, self._expert.decide(state, robot), self.expert_bonus)
         return out
 
