@@ -104,7 +104,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if checkpoint.observation != "v0":
             raise ValueError(f"{args.checkpoint}: reads {checkpoint.observation}; this needs v0")
         teacher = None if args.teacher == "bigmrta" else Allocator(args.teacher)
-        own = Allocator("capam", checkpoint=str(args.checkpoint))
+        # the network's own decisions, without a bonus the file may record for play
+        own = Allocator("capam", checkpoint=str(args.checkpoint), expert_bonus=0)
         if args.train_only is not None:
             if not any(n.startswith(args.train_only) for n, _ in net.named_parameters()):
                 tops = sorted({n.split(".")[0] for n, _ in net.named_parameters()})

@@ -39,7 +39,8 @@ class ExpertBonus:
 
         if not np.isfinite(bonus) or bonus < 0:
             raise ValueError(f"bonus: {bonus!r} must be a finite number >= 0")
-        self.capam = CapAMPolicy(checkpoint, units=units)
+        # the network alone: this script adds its own bonus (a file may record one)
+        self.capam = CapAMPolicy(checkpoint, units=units, expert_bonus=0)
         self.expert = Allocator("bigmrta")
         self.bonus = float(bonus)
         #: Decisions taken, and those that were BiG-MRTA's action.

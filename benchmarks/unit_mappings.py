@@ -108,7 +108,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     names = list(scenarios)
     print("| allocator | " + " | ".join(names) + " |")
     print("|---|" + "--:|" * len(names))
-    options = {} if args.checkpoint is None else {"checkpoint": args.checkpoint}
+    # the network alone: the shipped file's expert bonus would hide what a mapping does
+    options: dict[str, object] = {"expert_bonus": 0}
+    if args.checkpoint is not None:
+        options["checkpoint"] = args.checkpoint
     rows: list[tuple[str, Allocator, str | None]] = [
         ("BiG-MRTA", Allocator("bigmrta"), None),
         ('CapAM, units="paper"', Allocator("capam", **options), None),
