@@ -71,7 +71,7 @@ def main() -> None:
         help="a source tree of another commit to time side by side",
     )
     args = parser.parse_args()
-    from mrta.bench.suites import SUITES
+    from mrta.bench.suites import SUITES, VARIANT_SUITES
 
     seeds = list(range(args.seeds))
     rows = []
@@ -80,7 +80,7 @@ def main() -> None:
         return sum(r[k] for r in runs) / len(runs)
 
     for label, size, generator in [("plain", (500, 120), {}), ("plain", (500, 60), {})] + [
-        (name, (500, 60), dict(s.generator)) for name, s in SUITES.items() if name != "paper"
+        (name, (500, 60), dict(SUITES[name].generator)) for name in VARIANT_SUITES
     ]:
         now = _measure(None, *size, seeds, generator)
         before = (

@@ -10,15 +10,15 @@ import pytest
 from mrta import generate_scenario
 from mrta.bench import BenchmarkConfig, Size, run_benchmark
 from mrta.bench.grid import scenario_set
-from mrta.bench.suites import SUITES, suite
+from mrta.bench.suites import SUITES, VARIANT_SUITES, suite
 
 
 def test_every_suite_shares_the_papers_depot_and_tasks(tmp_path):
     size = Size(20, 4)
     paper = scenario_set(tmp_path / "p", size, 3)
-    for name, chosen in SUITES.items():
-        if name == "paper":
-            continue
+    assert set(SUITES) == {"paper", "routes", *VARIANT_SUITES}
+    for name in VARIANT_SUITES:
+        chosen = SUITES[name]
         assert chosen.sizes == (Size(50, 6), Size(100, 12), Size(250, 30), Size(500, 60))
         variant = scenario_set(tmp_path / name, size, 3, **chosen.generator)
         for (_, a), (_, b) in zip(paper, variant, strict=True):
@@ -31,6 +31,22 @@ def test_every_suite_shares_the_papers_depot_and_tasks(tmp_path):
     }
     with pytest.raises(ValueError, match="suite: 'nope' is not one of paper"):
         suite("nope")
+
+
+def test_the_routes_suite_is_c1_10_1s_regime(tmp_path):
+    # VRPLIB units, deadlines laid along routes: a payload holds many mean demands (the trip
+    # gate of the shipped CapAM applies there, docs/learned.md), ten tasks per robot
+    routes = suite("routes")
+    assert [(s.n_tasks, s.n_robots) for s in routes.sizes] == [(100, 10), (250, 25), (500, 50)]
+    plain = scenario_set(tmp_path / "p", Size(40, 4), 3)
+    drawn = scenario_set(tmp_path / "r", Size(40, 4), 3, **routes.generator)
+    for (_, paper), (_, route) in zip(plain, drawn, strict=True):
+        assert route.robot_capacity.min() / route.demand.mean() > 5
+        assert paper.robot_capacity.max() / paper.demand.mean() < 3
+        assert route.task_xy.max() > 1.0 and route.demand.min() >= 10
+        assert route.deadline.max() > 550.0  # not the paper's deadlines
+    result = run_benchmark(_config(tmp_path, suite="routes"), echo=lambda _: None)
+    assert len(result.rows) == 4 and (tmp_path / "scenarios" / "routes" / "12x3").is_dir()
 
 
 def _config(tmp_path, **kw):

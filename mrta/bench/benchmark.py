@@ -111,7 +111,7 @@ class BenchmarkConfig:
     Attributes:
         sizes: problem sizes (default: the suite's; the paper's eight for ``paper``).
         suite: the scenario distribution (:mod:`mrta.bench.suites`): ``paper`` (default),
-            ``mixed-fleet``, ``dynamic``, ``faults``, ``all-variants``.
+            ``mixed-fleet``, ``dynamic``, ``faults``, ``all-variants``, ``routes``.
         files: folders of scenario files to play instead of generated sets, one group per
             folder (sizes, count, suite and seed do not apply).
         problem: the registered Problem the generated scenarios name (their files carry it;

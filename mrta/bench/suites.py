@@ -1,10 +1,12 @@
-"""Benchmark suites: the paper's grid and one suite per variant (docs/benchmarks.md).
+"""Benchmark suites: the paper's grid, one suite per variant, and routes (docs/benchmarks.md).
 
 A suite is a list of sizes and fixed generator settings (``generate_scenario`` keywords); its
 scenario files go to ``<scenarios>/<suite>/<size>/`` (the paper's to ``<scenarios>/<size>/``,
 as before), drawn once with seed ``seed + k`` and reused. Scenario k of a size has exactly the
-depot and tasks of the paper's scenario k of that size in every suite (the variant fields are
-drawn afterwards), so the cost of a variant is read scenario by scenario.
+depot and tasks of the paper's scenario k of that size in every variant suite (the variant
+fields are drawn afterwards), so the cost of a variant is read scenario by scenario. The
+``routes`` suite is another distribution: the units of the standard VRPLIB instances and
+deadlines laid along routes, where a robot's trip serves about eleven tasks.
 """
 
 from __future__ import annotations
@@ -30,6 +32,24 @@ MIXED_FLEET: dict[str, Any] = {
 DYNAMIC: dict[str, Any] = {"release_fraction": 0.5, "release_window": (0.0, 275.0)}
 #: Robots that fail: a quarter of the robots fail, uniform in (50, 400] s.
 FAULTS: dict[str, Any] = {"failure_fraction": 0.25, "failure_window": (50.0, 400.0)}
+#: The suites of the variants (docs/problem.md, section 1b): the paper's tasks, new fields.
+VARIANT_SUITES: tuple[str, ...] = ("mixed-fleet", "dynamic", "faults", "all-variants")
+
+#: The sizes of the routes suite: ten tasks per robot, as C1_10_1 (1000 clients, 100 routes).
+ROUTE_SIZES: tuple[Size, ...] = (Size(100, 10), Size(250, 25), Size(500, 50))
+#: Routes: the units of the VRPLIB instances (a 500 x 500 area, speed 1, payload 200, range
+#: 3500, demand 10-26) and each deadline the arrival time along a random route plus a slack
+#: in [0, 700] (``route_slack``; docs/problem.md): a payload holds about 11 mean demands,
+#: where the paper's holds about one. The held-out route groups of docs/learned.md, "The
+#: trip gate", with uniform task locations.
+ROUTES: dict[str, Any] = {
+    "area": 500.0,
+    "speed": 1.0,
+    "capacity": 200,
+    "range": 3500.0,
+    "demand": (10, 26),
+    "route_slack": (0.0, 700.0),
+}
 
 
 @dataclass(frozen=True)
@@ -59,6 +79,12 @@ SUITES: dict[str, Suite] = {
             VARIANT_SIZES,
             {**MIXED_FLEET, **DYNAMIC, **FAULTS},
             "mixed fleet, tasks that appear and robots that fail together",
+        ),
+        Suite(
+            "routes",
+            ROUTE_SIZES,
+            ROUTES,
+            "VRPLIB units, deadlines laid along routes: a trip serves about 11 tasks",
         ),
     )
 }

@@ -50,11 +50,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--suite",
-        choices=("paper", "mixed-fleet", "dynamic", "faults", "all-variants"),
+        choices=("paper", "mixed-fleet", "dynamic", "faults", "all-variants", "routes"),
         default="paper",
-        help="the scenario distribution (docs/benchmarks.md): the paper's grid (default) or a "
+        help="the scenario distribution (docs/benchmarks.md): the paper's grid (default), a "
         "variant suite at 50x6 100x12 250x30 500x60 (mixed fleets, tasks that appear, robots "
-        "that fail, all three)",
+        "that fail, all three) or routes at 100x10 250x25 500x50 (VRPLIB units, deadlines "
+        "along routes)",
     )
     p.add_argument(
         "--problem",
