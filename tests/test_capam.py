@@ -672,6 +672,24 @@ def test_the_trip_gate_applies_the_bonus_only_where_a_payload_holds_many_tasks(
             CapAMPolicy(network=net, expert_bonus_min_trip=bad)  # type: ignore[arg-type]
 
 
+def test_the_shipped_gate_leaves_the_paper_and_the_suites_alone() -> None:
+    # the shipped file records expert_bonus=8 behind expert_bonus_min_trip=3: on the paper's
+    # and the variant suites' scenarios (a trip of one or two tasks) it plays the network's
+    # decisions, on the routes suite's (about eleven) BiG-MRTA's action gets the bonus
+    from mrta.bench.suites import SUITES, VARIANT_SUITES
+
+    shipped = CapAMPolicy()
+    assert (shipped.expert_bonus, shipped.expert_bonus_min_trip) == (8.0, 3.0)
+    for name in ("paper", *VARIANT_SUITES):
+        s = generate_scenario(30, 4, seed=7, **SUITES[name].generator)
+        gated = Allocator("capam").run(s).decisions
+        assert gated == Allocator("capam", expert_bonus=0).run(s).decisions, name
+    route = generate_scenario(30, 3, seed=7, **SUITES["routes"].generator)
+    gated = Allocator("capam").run(route).decisions
+    assert gated == Allocator("capam", expert_bonus_min_trip=0).run(route).decisions
+    assert gated != Allocator("capam", expert_bonus=0).run(route).decisions
+
+
 def test_a_bad_expert_bonus_is_a_value_error(net: CapAMNet, tmp_path: Path) -> None:
     from mrta.rl.checkpoint import load_checkpoint
 
