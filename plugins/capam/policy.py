@@ -3,6 +3,7 @@ robot."""
 
 from __future__ import annotations
 
+import math
 import os
 from typing import TYPE_CHECKING, Any, cast
 
@@ -42,25 +43,28 @@ def capam_network(
     return network.eval()
 
 
+def check_setting(name: str, value: object, high: float, unit: str) -> float:
+    """A decision-time setting ``name`` as a float from 0 to ``high`` (inf: any finite number);
+    a ValueError naming it otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        within = False
+    else:
+        within = math.isfinite(value) and 0.0 <= value <= high
+    if not within:
+        bound = "a number >= 0" if high == math.inf else f"a number from 0 to {high:g}"
+        raise ValueError(f"{name}: {value!r} must be {bound} ({unit})")
+    return float(value)  # type: ignore[arg-type]  # a number: checked above
+
+
 def check_expert_bonus(value: object) -> float:
     """``expert_bonus`` as a float from 0 to :data:`MAX_EXPERT_BONUS`; a ValueError naming it
     otherwise."""
-    number = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if not number or not 0.0 <= float(value) <= MAX_EXPERT_BONUS:  # type: ignore[arg-type]
-        raise ValueError(
-            f"expert_bonus: {value!r} must be a number from 0 to {MAX_EXPERT_BONUS:g} (nats)"
-        )
-    return float(value)  # type: ignore[arg-type]
+    return check_setting("expert_bonus", value, MAX_EXPERT_BONUS, "nats")
 
 
 def check_min_trip(value: object) -> float:
     """``expert_bonus_min_trip`` as a finite float >= 0; a ValueError naming it otherwise."""
-    number = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if not number or not 0.0 <= float(value) < float("inf"):  # type: ignore[arg-type]
-        raise ValueError(
-            f"expert_bonus_min_trip: {value!r} must be a number >= 0 (mean task demands)"
-        )
-    return float(value)  # type: ignore[arg-type]
+    return check_setting("expert_bonus_min_trip", value, math.inf, "mean task demands")
 
 
 def trip_tasks(state: TransportState, robot: int) -> float:
