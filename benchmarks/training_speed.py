@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/training_speed.py             # CapAM, BiG-CAM at 50/6 and 250/60
     .venv/bin/python benchmarks/training_speed.py --models capam --sizes 50/6 --rollout 1024
     .venv/bin/python benchmarks/training_speed.py --no-old --precision bf16 --long-runs
+    .venv/bin/python benchmarks/training_speed.py --models capam --new-hidden 128 64 32
 
 End to end: every measurement is a fresh ``mrta train`` run (``mrta.rl.train.train``) in its own
 process, of ``--rollouts`` rollouts of ``--rollout`` env steps, each followed by its PPO update
@@ -16,8 +17,10 @@ exported with ``git archive`` into a temporary folder and run from there (its ow
 ``mrta_plugins`` first on ``PYTHONPATH``): its training env (``DummyVecEnv`` of
 ``TrainingEnv``, the v0 observation, the padded network in float32). "new" is this checkout's
 code with ``--vec batched``, the v1 observation, the compacted network, in each ``--precision``
-(and, with ``--long-runs``, in bf16 with the expert prior and, for BiG-CAM, the decider-row
-exploration: the settings of the tracked runs).
+(at each ``--new-hidden`` width: a smaller width is a smaller network, the distilled students
+of docs/training.md, not the same model made faster; and, with ``--long-runs``, in bf16 with
+the expert prior and, for BiG-CAM, the decider-row exploration: the settings of the tracked
+runs).
 Both run the same sizes, envs, rollout, minibatch, epochs and threads, one after the other in
 the same run, on the same machine. The machine may be shared: the numbers are noisy (compare
 old and new within one run, not across runs). Untrained networks (the speed does not depend on
@@ -143,6 +146,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--hidden", type=int, default=128, help="embedding width (128)")
     p.add_argument("--heads", type=int, default=8, help="attention heads (8)")
     p.add_argument(
+        "--new-hidden",
+        type=int,
+        nargs="+",
+        default=None,
+        help="the new code's embedding widths (default: --hidden's alone); a smaller one is a "
+        "smaller network (a distilled student, docs/training.md), labelled with its h",
+    )
+    p.add_argument(
         "--precision", nargs="+", default=["fp32", "bf16"], help="new code's (fp32 bf16)"
     )
     p.add_argument(
@@ -166,6 +177,10 @@ def main(argv: list[str] | None = None) -> int:
         sizes.append((int(t), int(r)))
     if args.rollouts < 1 or args.rollout < 2:
         p.error("--rollouts must be >= 1 and --rollout >= 2")
+    widths = args.new_hidden or [args.hidden]
+    every = [*widths, args.hidden]
+    if min(every) < 1 or any(w % args.heads for w in every):
+        p.error(f"--hidden, --new-hidden: positive multiples of --heads ({args.heads}) only")
     import torch
 
     print(
@@ -173,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{os.cpu_count()} CPUs; {args.n_envs} envs, rollout {args.rollout} "
         f"(x{args.rollouts}, the first not counted), minibatch {args.batch_size}, micro-batch "
         f"{args.micro_batch}, {args.epochs} epochs, h={args.hidden}"
+        + (f" (new also at h={', '.join(map(str, widths))})" if widths != [args.hidden] else "")
     )
     header = (
         "| model | size | code | collect steps/s | update s | overall steps/s | vs old |\n"
@@ -200,9 +216,13 @@ def main(argv: list[str] | None = None) -> int:
                 runs: list[tuple[str, dict[str, Any], Path | None]] = []
                 if tree is not None:
                     runs.append((f"old ({args.old_ref})", {**base, "new": {}}, tree))
-                for precision in args.precision:
-                    new = {"vec": "batched", "observation": "v1", "precision": precision}
-                    runs.append((f"new, {precision}", {**base, "new": new}, None))
+                for width in widths:
+                    arch = {**base["arch"], "hidden": width}
+                    suffix = "" if width == args.hidden else f", h={width}"
+                    for precision in args.precision:
+                        new = {"vec": "batched", "observation": "v1", "precision": precision}
+                        spec = {**base, "arch": arch, "new": new}
+                        runs.append((f"new, {precision}{suffix}", spec, None))
                 if args.long_runs:
                     new = {"vec": "batched", "observation": "v1", "precision": "bf16"}
                     if model == "bigcam":
@@ -216,7 +236,9 @@ def main(argv: list[str] | None = None) -> int:
                     if where is not None:
                         old_overall = r["overall"]
                     ratio = f"{r['overall'] / old_overall:.1f}x" if old_overall else ""
-                    rows.append({"model": model, "size": f"{tasks}/{robots}", "code": label, **r})
+                    size, hidden = f"{tasks}/{robots}", spec["arch"]["hidden"]
+                    row = {"model": model, "size": size, "code": label, "hidden": hidden}
+                    rows.append({**row, **r})
                     print(
                         f"| {model} | {tasks}/{robots} | {label} | {r['collect']:.0f} | "
                         f"{r['update_s']:.2f} | {r['overall']:.0f} | {ratio} |",

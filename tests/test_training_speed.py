@@ -61,6 +61,22 @@ def test_the_long_runs_settings_are_measured_on_request(tmp_path):
     ]
 
 
+def test_smaller_widths_are_measured_and_labelled(tmp_path):
+    bench = load()
+    out = tmp_path / "rows.json"
+    argv = [*TINY, "--models", "capam", "--no-old", "--precision", "fp32"]
+    assert bench.main([*argv, "--new-hidden", "8", "4", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert [(r["code"], r["hidden"]) for r in rows] == [("new, fp32", 8), ("new, fp32, h=4", 4)]
+
+
+@pytest.mark.parametrize("widths", [["5"], ["0"], ["8", "-2"]])
+def test_widths_that_the_heads_do_not_divide_are_refused(widths, capsys):
+    with pytest.raises(SystemExit):
+        load().main([*TINY, "--no-old", "--new-hidden", *widths])
+    assert "--new-hidden" in capsys.readouterr().err
+
+
 def _has(ref: str) -> bool:
     found = subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", ref], capture_output=True)
     return found.returncode == 0
