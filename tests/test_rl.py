@@ -405,6 +405,88 @@ def test_the_agreement_with_a_teacher_scores_its_own_actions() -> None:
     assert agreement(plain.actions, plain)["agreement"] == 1.0
 
 
+def test_soft_targets_record_a_learned_teachers_whole_distribution() -> None:
+    # soft=True: every state keeps the teacher's probability of each action (its policy's
+    # log_probs), zero where infeasible; a greedy teacher's action is their argmax. A teacher
+    # without log-probabilities is refused, naming the option.
+    teacher = Allocator("capam", expert_bonus=0)
+    data = collect_expert_states(
+        20, 3, episodes=3, seed=5, observation="v0", teacher=teacher, units="scenario", soft=True
+    )
+    assert data.targets is not None and len(data.targets) == len(data)
+    for target, obs, action in zip(data.targets, data.observations, data.actions, strict=True):
+        assert target.shape == obs["action_mask"].shape and target.dtype == np.float32
+        assert float(target.sum()) == pytest.approx(1.0, abs=1e-5)
+        assert not (target[obs["action_mask"] == 0] > 0).any()
+        assert int(np.argmax(target)) == action
+    picked = data.subset(np.array([2, 0]))
+    assert picked.targets is not None
+    np.testing.assert_array_equal(picked.targets[0], data.targets[2])
+    hard = collect_expert_states(20, 3, episodes=3, seed=5, observation="v0", teacher=teacher)
+    assert hard.targets is None and hard.target_batch(np.arange(2)) is None
+    np.testing.assert_array_equal(hard.actions, data.actions)  # recording changes no decision
+    for who in (None, Allocator("feasrnd", seed=1)):
+        with pytest.raises(ValueError, match="soft: soft targets need a teacher"):
+            collect_expert_states(20, 3, episodes=2, seed=5, teacher=who, soft=True)
+
+
+def test_the_decision_loss_fits_soft_targets_where_they_are_recorded() -> None:
+    # One-hot targets give the hard cross-entropy; a teacher's distribution gives
+    # -sum p log q, whose minimum over q is at q = p (the student matches the teacher).
+    from mrta.rl.expert import ExpertBatch, decision_loss
+
+    data = collect_expert_states(15, 3, episodes=2, seed=4)
+    index = np.arange(len(data))
+    masks = data.stacked(index)["action_mask"] > 0
+    rng = np.random.default_rng(0)
+    scores = torch.as_tensor(np.where(masks, rng.normal(size=masks.shape), -np.inf))
+    logp = torch.log_softmax(scores, -1)
+    matcher = Allocator("bigmrta").matcher
+    hard = decision_loss(logp, ExpertBatch(data.inputs(index), data, index, matcher))
+    one_hot = [
+        np.eye(len(o["action_mask"]), dtype=np.float32)[a]
+        for o, a in zip(data.observations, data.actions, strict=True)
+    ]
+    data.targets = one_hot
+    batch = ExpertBatch(data.inputs(index), data, index, matcher)
+    torch.testing.assert_close(decision_loss(logp, batch), hard)
+    teacher = torch.softmax(
+        torch.as_tensor(np.where(masks, rng.normal(size=masks.shape), -np.inf)), -1
+    )
+    data.targets = [
+        teacher[j, : len(o["action_mask"])].float().numpy() for j, o in enumerate(data.observations)
+    ]
+    batch = ExpertBatch(data.inputs(index), data, index, matcher)
+    at_teacher = decision_loss(torch.log(teacher), batch)
+    assert torch.isfinite(at_teacher) and float(decision_loss(logp, batch)) > float(at_teacher)
+
+
+def test_the_cli_distils_a_learned_teachers_soft_targets(tmp_path: Path, capsys) -> None:
+    # --expert-targets soft --teacher capam: recorded in the config and fitted (a finite
+    # loss on the teacher's distributions); BiG-MRTA or Feas-Rnd as the teacher is refused
+    # before anything is written, naming the option.
+    out = tmp_path / "soft"
+    argv = ["train", "capam", "--hidden", "16", "--heads", "2", "--tasks", "15"]
+    argv += ["--robots", "3", "--steps", "32", "--n-envs", "2", "--n-steps", "32"]
+    argv += ["--batch-size", "32", "--epochs", "1", "--init-from-expert", "--observation", "v0"]
+    argv += ["--units", "scenario", "--expert-episodes", "4", "--expert-epochs", "3"]
+    argv += ["--threads", "1", "--no-progress", "--expert-targets", "soft"]
+    assert (
+        main([*argv, "--teacher", "capam", "--teacher-option", "expert_bonus=0", "--out", str(out)])
+        == 0
+    )
+    config = json.loads((out / "config.json").read_text())["config"]
+    assert config["expert_targets"] == "soft" and config["teacher"] == "capam"
+    warm = load_checkpoint(out / "state.pt").training["warm_start"]
+    assert warm["heldout_states"] > 0 and np.isfinite(warm["imitation_loss"])
+    for teacher in (["--teacher", "bigmrta"], ["--teacher", "feasrnd"]):
+        assert main([*argv, *teacher, "--out", str(tmp_path / "no")]) == 2
+        assert "expert_targets: 'soft' fits a learned teacher" in capsys.readouterr().err
+        assert not (tmp_path / "no").exists()
+    with pytest.raises(ValueError, match="expert_targets: 'logits' must be"):
+        tiny_config("capam", tmp_path / "x", expert_targets="logits").validate()
+
+
 def test_a_forced_matching_is_the_heaviest_with_the_deciders_action() -> None:
     # Brute force on small matrices: no matching with the decider on that action is heavier.
     import itertools

@@ -267,6 +267,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "(value: for a network that starts as the expert, --arch prior=expert)",
     )
     c.add_argument(
+        "--expert-targets",
+        choices=("actions", "soft"),
+        default="actions",
+        help="what the warm start's decision loss fits: the teacher's actions (actions), or "
+        "its whole action distribution (soft: a learned teacher distilled, e.g. --teacher "
+        "capam into a smaller --hidden)",
+    )
+    c.add_argument(
         "--teacher",
         default="bigmrta",
         metavar="ALLOCATOR",
@@ -371,6 +379,7 @@ def run(args: argparse.Namespace) -> int:
             expert_epochs=args.expert_epochs,
             expert_lr=args.expert_lr,
             expert_fit=args.expert_fit,
+            expert_targets=args.expert_targets,
             teacher=args.teacher,
             teacher_options=dict(args.teacher_option),
             threads=args.threads,

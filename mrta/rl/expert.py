@@ -9,7 +9,9 @@ learned model's own imitation loss (``LearnedModel.imitation``, on an :class:`Ex
 the value head on the expert's returns (PPO's critic starts calibrated). The building blocks
 of those losses are here:
 
-* :func:`decision_loss`: cross-entropy on the expert's choices (behaviour cloning; CapAM's);
+* :func:`decision_loss`: cross-entropy on the expert's choices (behaviour cloning; CapAM's),
+  or on a learned teacher's whole action distribution where the states record it
+  (``soft=True``: distillation with soft targets);
 * :func:`expert_log_weights`: ``log max(w_expert, WEIGHT_FLOOR)``, the regression target of a
   model that outputs weights (BiG-CAM's, with its ``std_target``);
 * :func:`matching_hinge`: a structured hinge loss that makes the expert's matching win under
@@ -89,6 +91,8 @@ class ExpertData:
         matching: per state, (n_robots,) int: the expert's matching (task column, -1 none).
         teacher: the teacher that played instead of BiG-MRTA (its repr), None for BiG-MRTA:
             :func:`agreement` then scores the teacher's own actions.
+        targets: per state, (1 + n_tasks,) float32: the teacher's probability of every action
+            (0 where infeasible), recorded with ``soft=True``; None: the actions alone.
     """
 
     observations: list[dict[str, np.ndarray]]
@@ -98,6 +102,7 @@ class ExpertData:
     episode: np.ndarray
     matching: list[np.ndarray]
     teacher: str | None = None
+    targets: list[np.ndarray] | None = None
 
     def __len__(self) -> int:
         return int(self.actions.size)
@@ -111,6 +116,7 @@ class ExpertData:
             self.episode[index],
             [self.matching[int(k)] for k in index],
             self.teacher,
+            None if self.targets is None else [self.targets[int(k)] for k in index],
         )
 
     def sizes(self) -> np.ndarray:
@@ -132,6 +138,13 @@ class ExpertData:
     def weight_batch(self, index: np.ndarray) -> np.ndarray:
         """(B, R, T) float32: the expert's weights of ``index``, zero-padded as :meth:`inputs`."""
         return _pad_stack([self.weights[int(k)] for k in index])
+
+    def target_batch(self, index: np.ndarray) -> np.ndarray | None:
+        """(B, 1 + T) float32: the teacher's action probabilities of ``index``, zero-padded as
+        :meth:`inputs`; None without soft targets."""
+        if self.targets is None:
+            return None
+        return _pad_stack([self.targets[int(k)] for k in index])
 
 
 @dataclass
@@ -164,14 +177,27 @@ class ExpertBatch:
         return torch.from_numpy(self.data.weight_batch(self.index))
 
     @property
+    def targets(self) -> torch.Tensor | None:
+        """(B, 1 + T) float32: the teacher's action probabilities, or None (actions only)."""
+        found = self.data.target_batch(self.index)
+        return None if found is None else torch.from_numpy(found)
+
+    @property
     def returns(self) -> torch.Tensor:
         """(B,) float32: the reward still to come after each state."""
         return torch.from_numpy(self.data.returns[self.index])
 
 
 def decision_loss(logp: torch.Tensor, batch: ExpertBatch) -> torch.Tensor:
-    """Cross-entropy of the expert's actions under (B, 1 + N_T) log-probabilities."""
-    return -logp.gather(-1, batch.actions.unsqueeze(-1)).mean()
+    """Cross-entropy of the expert's actions under (B, 1 + N_T) log-probabilities; with soft
+    targets (:attr:`ExpertData.targets`), of the teacher's whole action distribution
+    (``-sum_a p_teacher(a) log p(a)``, the KL to the teacher up to its entropy)."""
+    targets = batch.targets
+    if targets is None:
+        return -logp.gather(-1, batch.actions.unsqueeze(-1)).mean()
+    targets = targets.to(logp.dtype)
+    taken = torch.where(targets > 0, logp, torch.zeros_like(logp))
+    return -(targets * taken).sum(-1).mean()
 
 
 def expert_log_weights(batch: ExpertBatch) -> torch.Tensor:
@@ -190,6 +216,7 @@ def collect_expert_states(
     mix: Any = None,
     teacher: Allocator | None = None,
     units: str = "paper",
+    soft: bool = False,
 ) -> ExpertData:
     """Play ``episodes`` BiG-MRTA episodes on generated scenarios (seeded) and record them.
 
@@ -204,9 +231,20 @@ def collect_expert_states(
     regression target of a bigraph model) and the matching is BiG-MRTA's heaviest one in
     which the decider takes the teacher's action (:func:`forced_matching`; BiG-MRTA's own
     where the two agree), the target of :func:`matching_hinge`.
+
+    ``soft``: also record the teacher's probability of every action
+    (:attr:`ExpertData.targets`, from its policy's ``log_probs(state, robot)``: a learned
+    teacher such as ``Allocator("capam")``), which :func:`decision_loss` then fits.
     """
     if episodes < 2:
         raise ValueError(f"episodes: {episodes} must be >= 2 (one is held out)")
+    log_probs = getattr(getattr(teacher, "policy", None), "log_probs", None)
+    if soft and log_probs is None:
+        raise ValueError(
+            f"soft: soft targets need a teacher whose policy gives log-probabilities (a "
+            f"learned one, e.g. capam); {'BiG-MRTA' if teacher is None else repr(teacher)} "
+            "gives none"
+        )
     env = TrainingEnv(
         n_tasks,
         n_robots,
@@ -225,6 +263,7 @@ def collect_expert_states(
     actions, returns, episode = [], [], []
     weights: list[np.ndarray] = []
     matching: list[np.ndarray] = []
+    targets: list[np.ndarray] = []
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
         if teacher is not None:
@@ -235,6 +274,8 @@ def collect_expert_states(
             state = env.state
             w = expert.weights(state)
             action = player.decide(state, state.robot)
+            if soft and log_probs is not None:
+                targets.append(np.exp(log_probs(state, state.robot)).astype(np.float32))
             obs_list.append(_trim(obs, state.n_tasks, state.n_robots))
             actions.append(action)
             weights.append(w.astype(np.float32))
@@ -254,6 +295,7 @@ def collect_expert_states(
         np.asarray(episode, np.int64),
         matching,
         None if teacher is None else repr(teacher),
+        targets if soft else None,
     )
 
 

@@ -185,6 +185,7 @@ class TrainConfig:
     expert_epochs: int = 20
     expert_lr: float = 1e-3
     expert_fit: str = "all"
+    expert_targets: str = "actions"
     teacher: str = "bigmrta"
     teacher_options: dict[str, Any] = field(default_factory=dict)
     threads: int = 0
@@ -247,10 +248,19 @@ class TrainConfig:
             raise ValueError(f"log_prob: {self.log_prob!r} must be 'sum' or 'mean'")
         if self.expert_fit not in ("all", "value"):
             raise ValueError(f"expert_fit: {self.expert_fit!r} must be 'all' or 'value'")
+        if self.expert_targets not in ("actions", "soft"):
+            raise ValueError(f"expert_targets: {self.expert_targets!r} must be 'actions' or 'soft'")
         if not isinstance(self.teacher_options, dict):
             raise ValueError(f"teacher_options: {self.teacher_options!r} must be a dict")
         if self.init_from_expert:
-            self.teacher_allocator()  # ValueError naming a bad teacher or option
+            teacher = self.teacher_allocator()  # ValueError naming a bad teacher or option
+            policy = getattr(teacher, "policy", None)
+            if self.expert_targets == "soft" and not hasattr(policy, "log_probs"):
+                raise ValueError(
+                    "expert_targets: 'soft' fits a learned teacher's action probabilities; "
+                    f"{'BiG-MRTA' if teacher is None else repr(teacher)} gives none (give "
+                    "a learned --teacher, e.g. capam)"
+                )
         if self.init_from is not None:
             if not isinstance(self.init_from, str) or not self.init_from:
                 raise ValueError(f"init_from: {self.init_from!r} must be a checkpoint's path")
@@ -1368,6 +1378,7 @@ def _warm_start(
         mix=config.scenario_mix(),
         teacher=teacher,
         units=config.units,
+        soft=config.expert_targets == "soft",
     )
     log(f"warm start: {len(data)} decision states in {time.perf_counter() - t0:.1f} s; fitting")
     report = warm_start(
