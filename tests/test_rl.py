@@ -430,6 +430,43 @@ def test_soft_targets_record_a_learned_teachers_whole_distribution() -> None:
             collect_expert_states(20, 3, episodes=2, seed=5, teacher=who, soft=True)
 
 
+class _Spy:
+    """A player that records, at every decision it is asked for, its own action and
+    BiG-MRTA's decision on the same state (what a labelling teacher would say)."""
+
+    def __init__(self, inner: Allocator) -> None:
+        self.inner, self.expert = inner, Allocator("bigmrta")
+        self.played: list[int] = []
+        self.labels: list[int] = []
+
+    def reset(self, scenario, rng) -> None:
+        self.inner.reset(scenario, rng)
+
+    def decide(self, state, robot: int) -> int:
+        self.labels.append(int(self.expert.decide(state, robot)))
+        self.played.append(int(self.inner.decide(state, robot)))
+        return self.played[-1]
+
+
+def test_a_player_plays_while_the_teacher_labels_the_states_it_visits() -> None:
+    # player=: the player's actions drive the episodes (its states, returns, episodes), the
+    # teacher's (here BiG-MRTA's) decision on each of those states is what is recorded; the
+    # teacher as its own player changes nothing.
+    plain = collect_expert_states(20, 3, episodes=3, seed=5)
+    same = collect_expert_states(20, 3, episodes=3, seed=5, player=Allocator("bigmrta"))
+    np.testing.assert_array_equal(same.actions, plain.actions)
+    np.testing.assert_array_equal(same.returns, plain.returns)
+    spy = _Spy(Allocator("feasrnd", seed=3))
+    data = collect_expert_states(20, 3, episodes=3, seed=5, player=spy)
+    assert len(data) == len(spy.played)  # one decision asked per recorded state
+    np.testing.assert_array_equal(data.actions, spy.labels)  # the teacher's labels
+    assert not np.array_equal(spy.played, spy.labels)  # ... on the player's trajectory
+    assert data.returns[0] < plain.returns[0]  # the random player's episode completes less
+    spy_again = _Spy(Allocator("feasrnd", seed=3))
+    again = collect_expert_states(20, 3, episodes=3, seed=5, player=spy_again)
+    np.testing.assert_array_equal(again.actions, data.actions)  # seeded: reset per episode
+
+
 def test_the_decision_loss_fits_soft_targets_where_they_are_recorded() -> None:
     # One-hot targets give the hard cross-entropy; a teacher's distribution gives
     # -sum p log q, whose minimum over q is at q = p (the student matches the teacher).
@@ -485,6 +522,34 @@ def test_the_cli_distils_a_learned_teachers_soft_targets(tmp_path: Path, capsys)
         assert not (tmp_path / "no").exists()
     with pytest.raises(ValueError, match="expert_targets: 'logits' must be"):
         tiny_config("capam", tmp_path / "x", expert_targets="logits").validate()
+
+
+def test_the_cli_lets_the_init_from_model_play_while_the_teacher_labels(
+    tmp_path: Path, capsys
+) -> None:
+    # --expert-player self: the --init-from model plays the warm start's episodes and the
+    # teacher labels them (DAgger); recorded in the config and the report. Without
+    # --init-from it is refused before anything is written, naming the option.
+    argv = ["train", "capam", "--tasks", "15", "--robots", "3", "--steps", "32"]
+    argv += ["--n-envs", "2", "--n-steps", "32", "--batch-size", "32", "--epochs", "1"]
+    argv += ["--observation", "v0", "--units", "scenario", "--threads", "1", "--no-progress"]
+    first = tmp_path / "first"
+    assert main([*argv, "--hidden", "16", "--heads", "2", "--out", str(first)]) == 0
+    dagger = ["--init-from-expert", "--expert-episodes", "4", "--expert-epochs", "2"]
+    dagger += ["--teacher", "capam", "--teacher-option", "expert_bonus=0"]
+    dagger += ["--expert-targets", "soft", "--expert-player", "self"]
+    out = tmp_path / "dagger"
+    assert main([*argv, *dagger, "--init-from", str(first), "--out", str(out)]) == 0
+    assert "plays 4 episodes" in capsys.readouterr().out
+    config = json.loads((out / "config.json").read_text())["config"]
+    assert config["expert_player"] == "self" and config["init_from"].endswith("model.pt")
+    warm = load_checkpoint(out / "state.pt").training["warm_start"]
+    assert warm["player"] == "self" and warm["heldout_states"] > 0
+    assert main([*argv, *dagger, "--hidden", "16", "--out", str(tmp_path / "no")]) == 2
+    assert "expert_player: 'self' plays the --init-from model" in capsys.readouterr().err
+    assert not (tmp_path / "no").exists()
+    with pytest.raises(ValueError, match="expert_player: 'student' must be one of"):
+        tiny_config("capam", tmp_path / "x", expert_player="student").validate()
 
 
 def test_a_forced_matching_is_the_heaviest_with_the_deciders_action() -> None:

@@ -275,6 +275,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "capam into a smaller --hidden)",
     )
     c.add_argument(
+        "--expert-player",
+        choices=("teacher", "self"),
+        default="teacher",
+        help="who plays the warm start's episodes: the teacher (teacher), or the --init-from "
+        "model while the teacher labels every state it visits (self: one round of DAgger)",
+    )
+    c.add_argument(
         "--teacher",
         default="bigmrta",
         metavar="ALLOCATOR",
@@ -380,6 +387,7 @@ def run(args: argparse.Namespace) -> int:
             expert_lr=args.expert_lr,
             expert_fit=args.expert_fit,
             expert_targets=args.expert_targets,
+            expert_player=args.expert_player,
             teacher=args.teacher,
             teacher_options=dict(args.teacher_option),
             threads=args.threads,

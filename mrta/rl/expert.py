@@ -217,6 +217,7 @@ def collect_expert_states(
     teacher: Allocator | None = None,
     units: str = "paper",
     soft: bool = False,
+    player: Allocator | None = None,
 ) -> ExpertData:
     """Play ``episodes`` BiG-MRTA episodes on generated scenarios (seeded) and record them.
 
@@ -235,6 +236,13 @@ def collect_expert_states(
     ``soft``: also record the teacher's probability of every action
     (:attr:`ExpertData.targets`, from its policy's ``log_probs(state, robot)``: a learned
     teacher such as ``Allocator("capam")``), which :func:`decision_loss` then fits.
+
+    ``player``: this allocator plays the episodes instead (reset at every episode, as the
+    teacher) while the teacher (or BiG-MRTA) only labels the states it visits: the states,
+    returns and episodes are the player's, the actions, targets, weights and matchings the
+    teacher's. With the student as the player this is one round of DAgger (Ross et al.,
+    2011): the student is fitted on the states its own decisions lead to, where a student
+    fitted on the teacher's states alone goes astray.
     """
     if episodes < 2:
         raise ValueError(f"episodes: {episodes} must be >= 2 (one is held out)")
@@ -258,7 +266,7 @@ def collect_expert_states(
     expert_matcher = expert.matcher
     if expert_matcher is None:
         raise ValueError("expert: Allocator('bigmrta') has no matcher")
-    player = expert if teacher is None else teacher
+    labeller = expert if teacher is None else teacher
     obs_list: list[dict[str, np.ndarray]] = []
     actions, returns, episode = [], [], []
     weights: list[np.ndarray] = []
@@ -268,12 +276,15 @@ def collect_expert_states(
         obs, _ = env.reset(seed=seed + ep)
         if teacher is not None:
             teacher.reset(env.state.scenario, np.random.default_rng(seed + ep))
+        if player is not None:
+            player.reset(env.state.scenario, np.random.default_rng([seed + ep, 1]))
         rewards: list[float] = []
         terminated = env.state.robot < 0
         while not terminated:
             state = env.state
             w = expert.weights(state)
-            action = player.decide(state, state.robot)
+            action = labeller.decide(state, state.robot)
+            played = action if player is None else player.decide(state, state.robot)
             if soft and log_probs is not None:
                 targets.append(np.exp(log_probs(state, state.robot)).astype(np.float32))
             obs_list.append(_trim(obs, state.n_tasks, state.n_robots))
@@ -284,7 +295,7 @@ def collect_expert_states(
                 found = forced_matching(expert_matcher, w, state.robot, action)
             matching.append(found)
             episode.append(ep)
-            obs, reward, terminated, _, _ = env.step(action)
+            obs, reward, terminated, _, _ = env.step(played)
             rewards.append(reward)
         returns.extend(np.cumsum(rewards[::-1])[::-1].tolist())
     return ExpertData(

@@ -115,6 +115,8 @@ STATE_NAME = "state.pt"
 GITATTRIBUTES = "*.pt binary\n"
 #: The vectorised envs (``vec``).
 VECS = ("batched", "dummy", "subproc")
+#: Who plays the warm start's episodes: the teacher, or the init_from model (DAgger).
+EXPERT_PLAYERS = ("teacher", "self")
 #: Most vectorised envs of a run.
 MAX_ENVS = 256
 #: Largest scenario side of a training run (tasks, robots): the scenario reader's own limit.
@@ -149,6 +151,9 @@ class TrainConfig:
     end). ``init_from``: a checkpoint whose weights PPO starts from (fine-tuning: a file, a run
     folder's ``model.pt`` or a shipped model's name such as ``"default"``); its architecture
     and observation become the run's (:func:`init_checkpoint`), the optimizer starts fresh.
+    ``expert_player``: who plays the warm start's episodes, ``"teacher"`` (default) or
+    ``"self"``: the ``init_from`` model plays and the teacher labels the states it visits
+    (one round of DAgger, :func:`mrta.rl.expert.collect_expert_states`).
     """
 
     model: str
@@ -186,6 +191,7 @@ class TrainConfig:
     expert_lr: float = 1e-3
     expert_fit: str = "all"
     expert_targets: str = "actions"
+    expert_player: str = "teacher"
     teacher: str = "bigmrta"
     teacher_options: dict[str, Any] = field(default_factory=dict)
     threads: int = 0
@@ -252,6 +258,15 @@ class TrainConfig:
             raise ValueError(f"expert_targets: {self.expert_targets!r} must be 'actions' or 'soft'")
         if not isinstance(self.teacher_options, dict):
             raise ValueError(f"teacher_options: {self.teacher_options!r} must be a dict")
+        if self.expert_player not in EXPERT_PLAYERS:
+            raise ValueError(
+                f"expert_player: {self.expert_player!r} must be one of {', '.join(EXPERT_PLAYERS)}"
+            )
+        if self.expert_player == "self" and not (self.init_from_expert and self.init_from):
+            raise ValueError(
+                "expert_player: 'self' plays the --init-from model in the warm start's "
+                "episodes (DAgger); it needs --init-from and --init-from-expert"
+            )
         if self.init_from_expert:
             teacher = self.teacher_allocator()  # ValueError naming a bad teacher or option
             policy = getattr(teacher, "policy", None)
@@ -327,6 +342,18 @@ class TrainConfig:
     def has_teacher(self) -> bool:
         """Whether the warm start plays another allocator than BiG-MRTA, the expert."""
         return not (self.teacher == "bigmrta" and not self.teacher_options)
+
+    def player_allocator(self) -> Allocator | None:
+        """The allocator that plays the warm start's episodes when it is not the teacher
+        (``expert_player="self"``: the ``init_from`` model, greedy; None: the teacher plays).
+        torch's CPU threads are left as they were (see :meth:`teacher_allocator`)."""
+        if self.expert_player == "teacher" or self.init_from is None:
+            return None
+        threads = torch.get_num_threads()
+        try:
+            return Allocator(self.model, check=False, checkpoint=self.init_from)
+        finally:
+            torch.set_num_threads(threads)
 
     def teacher_allocator(self) -> Allocator | None:
         """The allocator whose decisions the warm start fits (None: BiG-MRTA, the expert).
@@ -1366,7 +1393,14 @@ def _warm_start(
     what = "the mix" if config.mix is not None else f"{config.tasks} tasks / {config.robots} robots"
     teacher = config.teacher_allocator()
     who = "BiG-MRTA" if teacher is None else repr(teacher)
-    log(f"warm start: playing {config.expert_episodes} {who} episodes of {what}")
+    player = config.player_allocator()
+    if player is None:
+        log(f"warm start: playing {config.expert_episodes} {who} episodes of {what}")
+    else:
+        log(
+            f"warm start: {config.init_from} plays {config.expert_episodes} episodes of {what}, "
+            f"{who} labels every state (DAgger)"
+        )
     # Scenario seeds apart from the PPO envs' (which draw from seed + env index).
     data = collect_expert_states(
         config.tasks,
@@ -1379,6 +1413,7 @@ def _warm_start(
         teacher=teacher,
         units=config.units,
         soft=config.expert_targets == "soft",
+        player=player,
     )
     log(f"warm start: {len(data)} decision states in {time.perf_counter() - t0:.1f} s; fitting")
     report = warm_start(
@@ -1392,6 +1427,7 @@ def _warm_start(
         precision=config.precision,
         fit=config.expert_fit,
     )
+    report["player"] = config.expert_player
     if report["agreement"] is None:
         log(f"warm start: done in {report['seconds']:.0f} s (the model gives no greedy output)")
         return report
