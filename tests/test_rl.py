@@ -467,6 +467,16 @@ def test_a_player_plays_while_the_teacher_labels_the_states_it_visits() -> None:
     np.testing.assert_array_equal(again.actions, data.actions)  # seeded: reset per episode
 
 
+def test_the_warm_starts_episodes_report_their_progress(capsys) -> None:
+    # progress=True: the episodes played, on stderr (plain lines off a terminal); quiet by
+    # default, and the states recorded are the same either way.
+    quiet = collect_expert_states(15, 3, episodes=2, seed=4)
+    assert capsys.readouterr().err == ""
+    loud = collect_expert_states(15, 3, episodes=2, seed=4, progress=True)
+    assert "warm start: 2/2 episode" in capsys.readouterr().err
+    np.testing.assert_array_equal(loud.actions, quiet.actions)
+
+
 def test_the_decision_loss_fits_soft_targets_where_they_are_recorded() -> None:
     # One-hot targets give the hard cross-entropy; a teacher's distribution gives
     # -sum p log q, whose minimum over q is at q = p (the student matches the teacher).

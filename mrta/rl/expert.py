@@ -43,6 +43,7 @@ from mrta import plugins
 from mrta.allocator import Allocator
 from mrta.interfaces import DEPOT, Matcher
 from mrta.nn.inputs import ModelInputs, from_observation
+from mrta.progress import progress as progress_report
 from mrta.rl.envs import TrainingEnv
 from mrta.rl.learned import LearnedModel, learned_model
 
@@ -218,6 +219,7 @@ def collect_expert_states(
     units: str = "paper",
     soft: bool = False,
     player: Allocator | None = None,
+    progress: bool = False,
 ) -> ExpertData:
     """Play ``episodes`` BiG-MRTA episodes on generated scenarios (seeded) and record them.
 
@@ -243,6 +245,9 @@ def collect_expert_states(
     teacher's. With the student as the player this is one round of DAgger (Ross et al.,
     2011): the student is fitted on the states its own decisions lead to, where a student
     fitted on the teacher's states alone goes astray.
+
+    ``progress``: report the episodes played on stderr (a bar on a terminal, plain lines in
+    a log; :func:`mrta.progress.progress`).
     """
     if episodes < 2:
         raise ValueError(f"episodes: {episodes} must be >= 2 (one is held out)")
@@ -272,7 +277,9 @@ def collect_expert_states(
     weights: list[np.ndarray] = []
     matching: list[np.ndarray] = []
     targets: list[np.ndarray] = []
-    for ep in range(episodes):
+    for ep in progress_report(
+        range(episodes), desc="warm start", unit="episode", disable=not progress
+    ):
         obs, _ = env.reset(seed=seed + ep)
         if teacher is not None:
             teacher.reset(env.state.scenario, np.random.default_rng(seed + ep))

@@ -1187,7 +1187,7 @@ def train(
             done = f" (trained {source['steps']} PPO steps)" if source["steps"] else ""
             log(f"init from {config.init_from}{done}: PPO starts from its weights")
         if config.init_from_expert:
-            report = _warm_start(config, model, log)
+            report = _warm_start(config, model, log, progress)
         out.mkdir(parents=True, exist_ok=True)
         if not (out / ".gitattributes").exists():
             atomic_write(out / ".gitattributes", lambda f: f.write(GITATTRIBUTES))
@@ -1385,7 +1385,7 @@ def _learn(
 
 
 def _warm_start(
-    config: TrainConfig, model: MicroBatchPPO, log: Callable[[str], None]
+    config: TrainConfig, model: MicroBatchPPO, log: Callable[[str], None], progress: bool
 ) -> dict[str, Any]:
     from mrta.rl.expert import collect_expert_states, warm_start
 
@@ -1414,6 +1414,7 @@ def _warm_start(
         units=config.units,
         soft=config.expert_targets == "soft",
         player=player,
+        progress=progress,
     )
     log(f"warm start: {len(data)} decision states in {time.perf_counter() - t0:.1f} s; fitting")
     report = warm_start(
