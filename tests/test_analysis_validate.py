@@ -44,6 +44,10 @@ def test_candidates_of_a_run_folder_are_its_milestones_and_model_by_steps(run_fo
     assert [p.name for p in again] == names
     _tiny(run_folder / "model.pt", 3, 200)
     assert [p.name for p in v.run_candidates([run_folder])] == names[:2]
+    # Another run's model.pt at the same steps is another candidate, not a duplicate.
+    other = _tiny(run_folder.parent / "other" / "model.pt", 4, 200)
+    both = v.run_candidates([run_folder, other])
+    assert [p.name for p in both] == [*names[:2], "model.pt"] and both[-1] == other
 
 
 def test_bad_candidates_are_named(tmp_path):

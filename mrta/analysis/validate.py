@@ -549,7 +549,8 @@ def run_candidates(folder_or_files: Sequence[str | os.PathLike[str]]) -> list[Pa
     """The candidate files, ordered by training steps: each argument a checkpoint file, or a
     folder whose milestones (``checkpoints/*.pt``, else its own ``*.pt`` but ``state.pt``) and
     ``model.pt`` (a training run's latest model) are taken. A file named twice, or a
-    ``model.pt`` at the steps of a milestone, is played once."""
+    ``model.pt`` at the steps of its own run's milestone, is played once (two runs' files at
+    the same steps are two candidates)."""
     from mrta.analysis.sinkhorn import checkpoint_steps
 
     found: list[Path] = []
@@ -570,13 +571,14 @@ def run_candidates(folder_or_files: Sequence[str | os.PathLike[str]]) -> list[Pa
             raise ValueError(f"checkpoints: {p} is neither a checkpoint file nor a folder")
     out: list[tuple[int, Path]] = []
     seen: set[Path] = set()
-    steps_seen: set[int] = set()
+    steps_seen: set[tuple[Path, int]] = set()  # (run folder, steps): another run's differ
     for p in found:
         steps = checkpoint_steps(p)  # reads the file: once per candidate
-        if p.resolve() in seen or (p.name == "model.pt" and steps in steps_seen):
+        run = (p.parent.parent if p.parent.name == "checkpoints" else p.parent).resolve()
+        if p.resolve() in seen or (p.name == "model.pt" and (run, steps) in steps_seen):
             continue
         seen.add(p.resolve())
-        steps_seen.add(steps)
+        steps_seen.add((run, steps))
         out.append((steps, p))
     return [p for _, p in sorted(out, key=lambda item: item[0])]
 
