@@ -816,6 +816,7 @@ def test_the_train_command_names_the_options_of_mrta_rl() -> None:
 
     assert command.PRESETS == mix.PRESETS
     assert command.VECS == training.VECS
+    assert command.EXPERT_PLAYERS == training.EXPERT_PLAYERS
     assert command.PRECISIONS == policies.PRECISIONS
 
 

@@ -37,6 +37,7 @@ from mrta.rl.learned import learned_model, learned_names
 PRESETS = ("sizes", "variants", "all")
 VECS = ("batched", "dummy", "subproc")
 PRECISIONS = ("fp32", "bf16")
+EXPERT_PLAYERS = ("teacher", "self")
 
 #: The network flags of ``mrta train`` and their ``arch`` keys (a model's defaults otherwise).
 ARCH_FLAGS = ("hidden", "layers", "powers", "hops", "heads")
@@ -276,7 +277,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     c.add_argument(
         "--expert-player",
-        choices=("teacher", "self"),
+        choices=EXPERT_PLAYERS,
         default="teacher",
         help="who plays the warm start's episodes: the teacher (teacher), or the --init-from "
         "model while the teacher labels every state it visits (self: one round of DAgger)",

@@ -349,11 +349,7 @@ class TrainConfig:
         torch's CPU threads are left as they were (see :meth:`teacher_allocator`)."""
         if self.expert_player == "teacher" or self.init_from is None:
             return None
-        threads = torch.get_num_threads()
-        try:
-            return Allocator(self.model, check=False, checkpoint=self.init_from)
-        finally:
-            torch.set_num_threads(threads)
+        return _allocator_keeping_threads(self.model, checkpoint=self.init_from)
 
     def teacher_allocator(self) -> Allocator | None:
         """The allocator whose decisions the warm start fits (None: BiG-MRTA, the expert).
@@ -362,13 +358,10 @@ class TrainConfig:
         (the learned plugins' ``threads=1``), which would otherwise hold for the whole run."""
         if not self.has_teacher:
             return None
-        threads = torch.get_num_threads()
         try:
-            return Allocator(self.teacher, check=False, **self.teacher_options)
+            return _allocator_keeping_threads(self.teacher, **self.teacher_options)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"teacher: {exc}") from None
-        finally:
-            torch.set_num_threads(threads)
 
     def learned(self) -> LearnedModel:
         """The registered learned model of ``model`` (ValueError naming what is installed)."""
@@ -456,6 +449,16 @@ class TrainConfig:
         data.setdefault("observation", "v0")
         data.setdefault("vec", "dummy")
         return cls(**data)
+
+
+def _allocator_keeping_threads(name: str, **options: Any) -> Allocator:
+    """``Allocator(name, check=False, **options)`` with torch's CPU threads left as they were
+    (a learned plugin sets its own, ``threads=1``, which would otherwise hold for the run)."""
+    threads = torch.get_num_threads()
+    try:
+        return Allocator(name, check=False, **options)
+    finally:
+        torch.set_num_threads(threads)
 
 
 def accepts_feature_widths(network: Any) -> bool:
