@@ -4,6 +4,7 @@
     .venv/bin/python benchmarks/training_speed.py --models capam --sizes 50/6 --rollout 1024
     .venv/bin/python benchmarks/training_speed.py --no-old --precision bf16 --long-runs
     .venv/bin/python benchmarks/training_speed.py --models capam --new-hidden 128 64 32
+    .venv/bin/python benchmarks/training_speed.py --flops --plot floor.png   # the compute floor
 
 End to end: every measurement is a fresh ``mrta train`` run (``mrta.rl.train.train``) in its own
 process, of ``--rollouts`` rollouts of ``--rollout`` env steps, each followed by its PPO update
@@ -25,6 +26,17 @@ Both run the same sizes, envs, rollout, minibatch, epochs and threads, one after
 the same run, on the same machine. The machine may be shared: the numbers are noisy (compare
 old and new within one run, not across runs). Untrained networks (the speed does not depend on
 the weights). Nothing is asserted; docs/training.md holds the measured table.
+
+``--flops`` adds the compute floor of every row: the floating-point operations of its matrix
+products (``torch.utils.flop_counter``: every matrix product, batched product and attention
+kernel of the collection's forward passes and of the update's forward and backward passes),
+per env step, counted in a second run of the same settings, and the steps per second the row
+would reach if those products ran at this machine's measured peak (the best of large float32
+matrix products on ``--threads`` threads) and everything else took no time. It is an upper
+bound on what any implementation of the same network at the same PPO settings reaches here:
+"floor vs old" above 1 is what is left to gain, the rest of the row's time being element-wise
+work and Python. ``--plot PATH`` draws each row's measured rate beside its floor, with 10x the
+old code's measured rate marked.
 """
 
 from __future__ import annotations
@@ -36,6 +48,8 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
+from contextlib import nullcontext
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -45,11 +59,55 @@ ROOT = Path(__file__).resolve().parents[1]
 OLD_REF = "9685578"
 
 
-def measure(spec: dict[str, Any]) -> dict[str, Any]:
-    """One training run as ``spec`` says (in this process, with whatever mrta it imports)."""
+def product_counter() -> Any:
+    """A ``torch.utils.flop_counter.FlopCounterMode`` that also counts PyTorch's CPU attention
+    kernel (forward: two products; backward: the registry's formula for the fused kernels)."""
+    import torch
+    from torch.utils import flop_counter as fc
+
+    aten = torch.ops.aten
+    forward = aten._scaled_dot_product_flash_attention_for_cpu
+    if forward not in fc.flop_registry:
+
+        @fc.register_flop_formula(forward)
+        def _forward(q: Any, k: Any, v: Any, *args: Any, **kwargs: Any) -> int:
+            return int(fc.sdpa_flop_count(q, k, v))
+
+        @fc.register_flop_formula(aten._scaled_dot_product_flash_attention_for_cpu_backward)
+        def _backward(grad: Any, q: Any, k: Any, v: Any, *args: Any, **kwargs: Any) -> int:
+            return int(fc.sdpa_backward_flop_count(grad, q, k, v))
+
+    return fc.FlopCounterMode(display=False)
+
+
+def matmul_peak(threads: int) -> float:
+    """This machine's float32 matrix-product rate, FLOP/s: the best of a few square products
+    of 1024 and 2048 on ``threads`` threads."""
     import torch
 
+    torch.set_num_threads(threads)
+    best = 0.0
+    for n in (1024, 2048):
+        a, b = torch.randn(n, n), torch.randn(n, n)
+        a @ b  # warm-up
+        for _ in range(5):
+            start = time.perf_counter()
+            a @ b
+            best = max(best, 2 * n**3 / (time.perf_counter() - start))
+    return best
+
+
+def measure(spec: dict[str, Any]) -> dict[str, Any]:
+    """One training run as ``spec`` says (in this process, with whatever mrta it imports);
+    with ``spec["flops"]``, the matrix-product FLOP of its collection and its updates per env
+    step instead of its speed."""
+    import torch
+
+    from mrta.rl import ppo
     from mrta.rl import train as training
+
+    if spec.get("peak"):
+        return {"peak": matmul_peak(spec["threads"])}
 
     out = Path(tempfile.mkdtemp(prefix="mrta-speed-"))
     try:
@@ -75,7 +133,25 @@ def measure(spec: dict[str, Any]) -> dict[str, Any]:
             raise SystemExit(f"this code has no option {sorted(set(spec['new']) - known)}")
         config = training.TrainConfig(**options)
         torch.manual_seed(0)
-        training.train(config, progress=False, log=lambda s: None)
+        counter = product_counter() if spec.get("flops") else None
+        if counter is not None:
+            update = ppo.MicroBatchPPO.train
+            in_updates = [0]
+
+            def counted(self: Any) -> None:
+                before = counter.get_total_flops()
+                update(self)
+                in_updates[0] += counter.get_total_flops() - before
+
+            ppo.MicroBatchPPO.train = counted  # type: ignore[method-assign]
+        with counter if counter is not None else nullcontext():
+            training.train(config, progress=False, log=lambda s: None)
+        if counter is not None:
+            steps = options["steps"]
+            return {
+                "collect_flop": (counter.get_total_flops() - in_updates[0]) / steps,
+                "update_flop": in_updates[0] / steps,
+            }
         rows = training.read_curve(out / "curve.csv")
         counted = rows[1:] if len(rows) > 1 else rows
         last = rows[0]["timesteps"] if len(rows) > 1 else 0
@@ -129,6 +205,35 @@ def run_worker(spec: dict[str, Any], tree: Path | None) -> dict[str, Any]:
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
+def plot(rows: list[dict[str, Any]], path: Path) -> None:
+    """Each row's overall steps/s beside its compute floor (log scale), one panel per model
+    and size, with 10x the old code's overall rate as a line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = list(dict.fromkeys((r["model"], r["size"]) for r in rows))
+    fig, axes = plt.subplots(1, len(groups), figsize=(3.2 * len(groups), 3.6), squeeze=False)
+    for ax, (model, size) in zip(axes[0], groups, strict=True):
+        mine = [r for r in rows if (r["model"], r["size"]) == (model, size)]
+        x = range(len(mine))
+        ax.bar([i - 0.2 for i in x], [r["overall"] for r in mine], 0.4, label="measured")
+        if all("floor" in r for r in mine):
+            ax.bar([i + 0.2 for i in x], [r["floor"] for r in mine], 0.4, label="compute floor")
+        old = [r["overall"] for r in mine if r["code"].startswith("old")]
+        if old:
+            ax.axhline(10 * old[0], color="k", linestyle="--", linewidth=1, label="10x old")
+        ax.set_yscale("log")
+        ax.set_xticks(list(x), [r["code"].replace(", ", "\n", 1) for r in mine], fontsize=7)
+        ax.set_title(f"{model} {size}", fontsize=9)
+        ax.set_ylabel("env steps/s")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
@@ -165,6 +270,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--old-ref", default=OLD_REF, help=f"git commit of 'old' ({OLD_REF})")
     p.add_argument("--no-old", action="store_true", help="measure the new code only")
     p.add_argument("--json", type=Path, default=None, help="also write the rows here")
+    p.add_argument(
+        "--flops",
+        action="store_true",
+        help="also count each row's matrix-product FLOP per env step and its compute floor "
+        "(the steps/s at this machine's matrix-product peak)",
+    )
+    p.add_argument("--plot", type=Path, default=None, help="also draw the rows here (PNG)")
     args = p.parse_args(argv)
     if args.worker is not None:
         print(json.dumps(measure(json.loads(args.worker))))
@@ -190,11 +302,15 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.micro_batch}, {args.epochs} epochs, h={args.hidden}"
         + (f" (new also at h={', '.join(map(str, widths))})" if widths != [args.hidden] else "")
     )
-    header = (
-        "| model | size | code | collect steps/s | update s | overall steps/s | vs old |\n"
-        "|---|---|---|---|---|---|---|"
-    )
-    print(header, flush=True)
+    header = "| model | size | code | collect steps/s | update s | overall steps/s | vs old |"
+    rule = "|---|---|---|---|---|---|---|"
+    peak = None
+    if args.flops:
+        peak = run_worker({"peak": True, "threads": args.threads}, None)["peak"]
+        print(f"matrix-product peak: {peak / 1e9:.1f} GFLOP/s (float32, {args.threads} thread(s))")
+        header += " MFLOP/step collect | MFLOP/step update | floor steps/s | floor vs old |"
+        rule += "---|---|---|---|"
+    print(header + "\n" + rule, flush=True)
     rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="mrta-old-") as tmp:
         tree = None if args.no_old else export_old(args.old_ref, Path(tmp))
@@ -238,14 +354,25 @@ def main(argv: list[str] | None = None) -> int:
                     ratio = f"{r['overall'] / old_overall:.1f}x" if old_overall else ""
                     size, hidden = f"{tasks}/{robots}", spec["arch"]["hidden"]
                     row = {"model": model, "size": size, "code": label, "hidden": hidden}
-                    rows.append({**row, **r})
-                    print(
+                    line = (
                         f"| {model} | {tasks}/{robots} | {label} | {r['collect']:.0f} | "
-                        f"{r['update_s']:.2f} | {r['overall']:.0f} | {ratio} |",
-                        flush=True,
+                        f"{r['update_s']:.2f} | {r['overall']:.0f} | {ratio} |"
                     )
+                    if peak is not None:
+                        r.update(run_worker({**spec, "flops": True}, where))
+                        r["floor"] = peak / (r["collect_flop"] + r["update_flop"])
+                        vs = f"{r['floor'] / old_overall:.1f}x" if old_overall else ""
+                        line += (
+                            f" {r['collect_flop'] / 1e6:.2f} | {r['update_flop'] / 1e6:.2f} | "
+                            f"{r['floor']:.0f} | {vs} |"
+                        )
+                    rows.append({**row, **r})
+                    print(line, flush=True)
     if args.json is not None:
         args.json.write_text(json.dumps(rows, indent=1))
+    if args.plot is not None:
+        plot(rows, args.plot)
+        print(f"plot: {args.plot}")
     return 0
 
 

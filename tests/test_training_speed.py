@@ -70,6 +70,44 @@ def test_smaller_widths_are_measured_and_labelled(tmp_path):
     assert [(r["code"], r["hidden"]) for r in rows] == [("new, fp32", 8), ("new, fp32, h=4", 4)]
 
 
+def test_the_compute_floor_counts_the_products_of_collection_and_updates(tmp_path, capsys):
+    bench = load()
+    rows = {}
+    for epochs in ("1", "2"):
+        out = tmp_path / f"rows{epochs}.json"
+        argv = [*TINY, "--models", "capam", "--no-old", "--precision", "fp32", "--flops"]
+        assert bench.main([*argv, "--epochs", epochs, "--json", str(out)]) == 0
+        (rows[epochs],) = json.loads(out.read_text())
+    assert "floor steps/s" in capsys.readouterr().out
+    one, two = rows["1"], rows["2"]
+    # The same seeded states: the same forward passes while collecting; a second epoch
+    # repeats the first's forward and backward products on the same states (up to the
+    # padding of its differently drawn micro-batches).
+    assert one["collect_flop"] > 0 and one["collect_flop"] == two["collect_flop"]
+    assert two["update_flop"] == pytest.approx(2 * one["update_flop"], rel=0.05)
+    # An update's backward costs more than its forward: more than one collection's products.
+    assert one["update_flop"] > one["collect_flop"]
+    assert 0 < two["floor"] < one["floor"]
+
+
+def test_the_rows_are_drawn_on_request(tmp_path):
+    bench = load()
+    png = tmp_path / "floor.png"
+    argv = [*TINY, "--models", "capam", "bigcam", "--no-old", "--precision", "fp32"]
+    assert bench.main([*argv, "--plot", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_cpu_attention_kernel_is_counted():
+    import torch
+    import torch.nn.functional as F
+
+    q, k, v = torch.randn(2, 4, 3, 8), torch.randn(2, 4, 5, 8), torch.randn(2, 4, 5, 8)
+    with load().product_counter() as counter:
+        F.scaled_dot_product_attention(q, k, v)
+    assert counter.get_total_flops() == 2 * (2 * 2 * 4 * 3 * 5 * 8)  # q k^T, then p v
+
+
 @pytest.mark.parametrize("widths", [["5"], ["0"], ["8", "-2"]])
 def test_widths_that_the_heads_do_not_divide_are_refused(widths, capsys):
     with pytest.raises(SystemExit):
