@@ -141,6 +141,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--resume: the run's from here on",
     )
     g.add_argument(
+        "--device",
+        default=None,
+        help="where PPO and the warm start compute: cpu (default), cuda, cuda:N, or auto (the "
+        "GPU where torch sees one); the envs and the files stay on the CPU; with --resume: "
+        "the run's from here on",
+    )
+    g.add_argument(
         "--no-compact",
         action="store_true",
         help="compute the networks on the padded batch (default: on the live tasks only)",
@@ -338,6 +345,7 @@ def run(args: argparse.Namespace) -> int:
             steps=args.steps,
             threads=args.threads or None,
             precision=args.precision,
+            device=args.device,
             progress=progress,
         )
     else:
@@ -351,6 +359,7 @@ def run(args: argparse.Namespace) -> int:
             observation=args.observation,
             units=args.units,
             precision=args.precision or "fp32",
+            device=args.device or "cpu",
             compact=not args.no_compact,
             save_minutes=args.save_minutes,
             out=str(args.out or Path("runs") / args.model),

@@ -338,7 +338,7 @@ def compact(x: ModelInputs, multiple: int = 1) -> tuple[ModelInputs, Compaction]
     """
     b, t = x.task_mask.shape
     r = x.robot_mask.shape[1]
-    rows = torch.arange(b)
+    rows = torch.arange(b, device=x.robot.device)
     decider = torch.zeros_like(x.robot_mask)
     decider[rows, x.robot] = True
     robot_keep = x.robot_mask | decider
@@ -367,6 +367,11 @@ def compact(x: ModelInputs, multiple: int = 1) -> tuple[ModelInputs, Compaction]
         depot=x.depot,
     )
     return out, Compaction(tasks, robots, t, r)
+
+
+def inputs_to(x: ModelInputs, device: torch.device | str) -> ModelInputs:
+    """The batch on ``device`` (the same tensors where they are there already)."""
+    return ModelInputs(*(field.to(device) for field in x))
 
 
 def index_inputs(x: ModelInputs, index: torch.Tensor) -> ModelInputs:

@@ -91,8 +91,8 @@ def _expert_matching(x: ModelInputs, every_robot: bool) -> torch.Tensor:
     with torch.no_grad():
         edges = x.bigraph_mask & x.task_mask.unsqueeze(1) & x.robot_mask.unsqueeze(-1)
         weights = torch.exp(expert_log_incentive(x)).masked_fill(~edges, 0.0)
-        w, e = weights.double().numpy(), edges.numpy()
-        deciders = x.robot.numpy()
+        w, e = weights.double().cpu().numpy(), edges.cpu().numpy()
+        deciders = x.robot.cpu().numpy()
     out = np.zeros(w.shape[:2] if every_robot else w.shape[0], dtype=np.int64)
     for b in range(w.shape[0]):
         d = int(deciders[b])
@@ -108,7 +108,7 @@ def _expert_matching(x: ModelInputs, every_robot: bool) -> torch.Tensor:
         hit = np.flatnonzero((robots == d) & positive)
         if hit.size:
             out[b] = 1 + tasks[hit[0]]
-    return torch.from_numpy(out)
+    return torch.from_numpy(out).to(x.robot.device)
 
 
 def check_prior(model: str, prior: object, observation: str) -> None:

@@ -42,7 +42,7 @@ from torch import nn
 from mrta import plugins
 from mrta.allocator import Allocator
 from mrta.interfaces import DEPOT, Matcher
-from mrta.nn.inputs import ModelInputs, from_observation
+from mrta.nn.inputs import ModelInputs, from_observation, inputs_to
 from mrta.progress import progress as progress_report
 from mrta.rl.envs import TrainingEnv
 from mrta.rl.learned import LearnedModel, learned_model
@@ -168,25 +168,30 @@ class ExpertBatch:
     hinge: float = 0.0
 
     @property
+    def device(self) -> torch.device:
+        """Where the inputs are (the network's device): every target is put there too."""
+        return self.inputs.task_features.device
+
+    @property
     def actions(self) -> torch.Tensor:
         """(B,) int64: the expert's actions."""
-        return torch.from_numpy(self.data.actions[self.index])
+        return torch.from_numpy(self.data.actions[self.index]).to(self.device)
 
     @property
     def weights(self) -> torch.Tensor:
         """(B, R, T) float32: the expert's weights (padded as ``inputs``)."""
-        return torch.from_numpy(self.data.weight_batch(self.index))
+        return torch.from_numpy(self.data.weight_batch(self.index)).to(self.device)
 
     @property
     def targets(self) -> torch.Tensor | None:
         """(B, 1 + T) float32: the teacher's action probabilities, or None (actions only)."""
         found = self.data.target_batch(self.index)
-        return None if found is None else torch.from_numpy(found)
+        return None if found is None else torch.from_numpy(found).to(self.device)
 
     @property
     def returns(self) -> torch.Tensor:
         """(B,) float32: the reward still to come after each state."""
-        return torch.from_numpy(self.data.returns[self.index])
+        return torch.from_numpy(self.data.returns[self.index]).to(self.device)
 
 
 def decision_loss(logp: torch.Tensor, batch: ExpertBatch) -> torch.Tensor:
@@ -341,7 +346,7 @@ def matching_hinge(
     against any matching that changes the decider's task), so it trains the decisions.
     """
     total = weights.new_zeros(())
-    w_np = weights.detach().double().numpy()
+    w_np = weights.detach().double().cpu().numpy()
     for j, k in enumerate(index):
         robot = int(data.observations[k]["robot"])
         expert = data.matching[k]
@@ -353,12 +358,17 @@ def matching_hinge(
             augmented[robot, action - 1] -= margin
         found = matcher.match(augmented)
         rows = np.flatnonzero(found >= 0)
-        value = weights[j][torch.from_numpy(rows), torch.from_numpy(found[rows])].sum()
+        value = weights[j][_on(rows, weights), _on(found[rows], weights)].sum()
         changed = found[robot] >= 0 and found[robot] + 1 != action
         rows_e = np.flatnonzero(expert >= 0)
-        value_e = weights[j][torch.from_numpy(rows_e), torch.from_numpy(expert[rows_e])].sum()
+        value_e = weights[j][_on(rows_e, weights), _on(expert[rows_e], weights)].sum()
         total = total + torch.clamp(value + margin * changed - value_e, min=0.0)
     return total / max(len(index), 1)
+
+
+def _on(index: np.ndarray, like: torch.Tensor) -> torch.Tensor:
+    """An index array as a tensor on ``like``'s device."""
+    return torch.from_numpy(index).to(like.device)
 
 
 @torch.no_grad()
@@ -376,13 +386,14 @@ def predicted_actions(
     net.eval()
     matcher = plugins.create("matcher", "hungarian") if model.action == "bigraph" else None
     out = np.empty(len(data), np.int64)
+    device = _device_of(net)
     for start in range(0, len(data), batch):
         index = np.arange(start, min(len(data), start + batch))
-        x = data.inputs(index)
+        x = inputs_to(data.inputs(index), device)
         if matcher is None:
-            out[index] = model.greedy(net, x).argmax(-1).numpy()
+            out[index] = model.greedy(net, x).argmax(-1).cpu().numpy()
             continue
-        w = model.greedy(net, x).double().numpy()
+        w = model.greedy(net, x).double().cpu().numpy()
         for j, k in enumerate(index):
             task = int(matcher.match(w[j])[int(x.robot[j])])
             out[k] = DEPOT if task < 0 else task + 1
@@ -453,6 +464,11 @@ def agreement(actions: np.ndarray, data: ExpertData) -> dict[str, float]:
         "exact": exact,
         "random": float(chance.mean()),
     }
+
+
+def _device_of(net: nn.Module) -> torch.device:
+    """Where ``net``'s weights are (the CPU for a network without any)."""
+    return next((p.device for p in net.parameters()), torch.device("cpu"))
 
 
 def _size_batches(
@@ -534,12 +550,14 @@ def warm_start(
     rng = np.random.default_rng(seed)
     losses = []
     sizes = data.sizes()
+    device = _device_of(net)
     for epoch in range(epochs):
         net.train()
         total, count = 0.0, 0
         for index in _size_batches(rng, fit_index, sizes, batch_size):
-            batch = ExpertBatch(data.inputs(index), data, index, matcher, std_target, hinge)
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+            inputs = inputs_to(data.inputs(index), device)
+            batch = ExpertBatch(inputs, data, index, matcher, std_target, hinge)
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bf16"):
                 imitation, values = learned.imitation(net, batch)
             imitation, values = imitation.float(), values.float()
             value = ((values - batch.returns) ** 2).mean()

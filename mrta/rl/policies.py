@@ -48,7 +48,9 @@ def identity_compaction(x: ModelInputs) -> Compaction:
     """The :class:`Compaction` of an uncompacted batch (every slot where it is)."""
     b, t = x.task_mask.shape
     r = x.robot_mask.shape[1]
-    return Compaction(torch.arange(t).expand(b, t), torch.arange(r).expand(b, r), t, r)
+    device = x.task_mask.device
+    tasks = torch.arange(t, device=device).expand(b, t)
+    return Compaction(tasks, torch.arange(r, device=device).expand(b, r), t, r)
 
 
 class NetworkPolicy(ActorCriticPolicy):
@@ -121,7 +123,7 @@ class NetworkPolicy(ActorCriticPolicy):
             if not torch.is_grad_enabled():
                 stack.enter_context(torch.inference_mode())
             if self.precision == "bf16":
-                stack.enter_context(torch.autocast("cpu", dtype=torch.bfloat16))
+                stack.enter_context(torch.autocast(self.device.type, dtype=torch.bfloat16))
             yield
 
     def _chunks(self, x: ModelInputs) -> list[torch.Tensor] | None:
@@ -157,7 +159,9 @@ class NetworkPolicy(ActorCriticPolicy):
             if pieces[0].dim() > 1 and len({p.shape[1:] for p in pieces}) > 1:
                 raise ValueError("chunked outputs must have the env's fixed layout")
             merged = torch.empty(
-                (x.task_mask.shape[0], *pieces[0].shape[1:]), dtype=pieces[0].dtype
+                (x.task_mask.shape[0], *pieces[0].shape[1:]),
+                dtype=pieces[0].dtype,
+                device=pieces[0].device,
             )
             merged[order] = torch.cat(pieces)
             out.append(merged)

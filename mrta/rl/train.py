@@ -51,6 +51,7 @@ import json
 import math
 import platform
 import random
+import re
 import signal
 import sys
 import threading
@@ -145,7 +146,9 @@ class TrainConfig:
     default, ``vec="batched"`` only). ``mix``: a preset name (``sizes``,
     ``variants``, ``all``) or a :meth:`mrta.rl.mix.ScenarioMix.to_dict` mapping, replacing
     ``tasks``, ``robots`` and ``generator``; ``curriculum_steps`` ramps its sizes in.
-    ``precision``: ``"bf16"`` runs the networks' matrix products in bfloat16 (CPU autocast);
+    ``device``: where PPO and the warm start compute (:func:`training_device`: ``"cpu"``, the
+    default, ``"cuda"`` or ``"auto"``); the envs, the teacher and the files stay on the CPU.
+    ``precision``: ``"bf16"`` runs the networks' matrix products in bfloat16 (autocast);
     ``compact``: the networks compute on the live nodes only. ``save_minutes``: replace
     ``state.pt`` at least this often (0: only at the milestones, ``checkpoint_every`` and the
     end). ``init_from``: a checkpoint whose weights PPO starts from (fine-tuning: a file, a run
@@ -202,6 +205,7 @@ class TrainConfig:
     precision: str = "fp32"
     compact: bool = True
     save_minutes: float = 10.0
+    device: str = "cpu"
     # Filled in by the run: the rollout per env and minibatch actually used.
     rollout_per_env: int = 0
     effective_batch: int = 0
@@ -293,6 +297,7 @@ class TrainConfig:
             )
         if not isinstance(self.compact, bool):
             raise ValueError(f"compact: {self.compact!r} must be true or false")
+        training_device(self.device)  # ValueError naming a bad or absent device
         if (
             isinstance(self.save_minutes, bool)
             or not isinstance(self.save_minutes, (int, float))
@@ -449,6 +454,28 @@ class TrainConfig:
         data.setdefault("observation", "v0")
         data.setdefault("vec", "dummy")
         return cls(**data)
+
+
+def training_device(name: Any) -> torch.device:
+    """The torch device a run trains on: ``"cpu"``, ``"cuda"`` (or ``"cuda:N"``), or
+    ``"auto"`` (the GPU where torch sees one, else the CPU); a ValueError naming ``device``
+    for anything else or for a GPU this torch cannot use (a CPU build, no GPU)."""
+    if not isinstance(name, str) or not re.fullmatch(r"cpu|auto|cuda(:\d+)?", name):
+        raise ValueError(f"device: {name!r} must be 'cpu', 'cuda', 'cuda:N' or 'auto'")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(
+                f"device: {name!r}, but torch {torch.__version__} sees no GPU here (a CPU "
+                "build of torch, or no GPU); train with --device cpu or auto"
+            )
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise ValueError(
+                f"device: {name!r}, but torch sees {torch.cuda.device_count()} GPU(s) here"
+            )
+    return device
 
 
 def _allocator_keeping_threads(name: str, **options: Any) -> Allocator:
@@ -614,7 +641,7 @@ def build_model(config: TrainConfig, env: VecEnv) -> MicroBatchPPO:
         max_grad_norm=config.max_grad_norm,
         target_kl=config.target_kl,
         seed=config.seed,
-        device="cpu",
+        device=training_device(config.device),
         verbose=0,
         policy_kwargs=policy_kwargs,
         micro_batch_size=config.micro_batch,
@@ -1170,6 +1197,8 @@ def train(
     start = init_checkpoint(config) if config.init_from is not None else None
     config.resolve()
     config.validate()
+    if config.device != "cpu":
+        log(f"device: {config.device} ({training_device(config.device)})")
     out = Path(config.out)
     if latest_checkpoint(out) is not None:
         raise ValueError(
@@ -1217,15 +1246,17 @@ def resume(
     steps: int | None = None,
     threads: int | None = None,
     precision: str | None = None,
+    device: str | None = None,
     progress: bool = True,
     log: Callable[[str], None] = print,
 ) -> TrainResult:
     """Continue the run in ``out`` from its latest checkpoint (to ``steps`` in all).
 
-    ``threads`` and ``precision`` replace the run's for the rest of it (a machine of another
-    kind: bfloat16 is fast only with bfloat16 units). The weights, optimizer and envs go on
-    exactly; with another precision the later updates' rounding differs from an
-    uninterrupted run's, and ``config.json`` records the new one."""
+    ``threads``, ``precision`` and ``device`` replace the run's for the rest of it (a machine
+    of another kind: bfloat16 is fast only with bfloat16 units; a GPU lent for a while). The
+    weights, optimizer and envs go on exactly; with another precision or device the later
+    updates' rounding and random draws differ from an uninterrupted run's (only a CPU run
+    resumed on the CPU continues bit for bit), and ``config.json`` records the new one."""
     out = Path(out)
     saved = read_json(out / "config.json") if (out / "config.json").is_file() else None
     if not isinstance(saved, dict) or saved.get("format") != "mrta-train/1":
@@ -1238,6 +1269,9 @@ def resume(
     if precision is not None and precision != config.precision:
         log(f"precision: {config.precision} until now, {precision} from here on")
         config.precision = precision
+    if device is not None and device != config.device:
+        log(f"device: {config.device} until now, {device} from here on")
+        config.device = device
     config.validate()
     path, checkpoint = usable_checkpoint(out, config.model, log)
     state = _check_resume_state(checkpoint, path)

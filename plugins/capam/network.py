@@ -264,7 +264,8 @@ class CapAMNet(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, 1 + T) log-probabilities (-inf on infeasible actions) and (B,) values."""
         robots = self.robot_embed(robot_node_features(x))  # (B, R, h)
-        decider = robots[torch.arange(robots.shape[0]), x.robot]  # (B, h)
+        rows = torch.arange(robots.shape[0], device=x.robot.device)
+        decider = robots[rows, x.robot]  # (B, h)
         peers = self.peers(decider.unsqueeze(1), robots, x.robot_mask).squeeze(1)
         context = self.context(torch.cat([tasks.pooled, decider, peers, x.time], -1))
         scores = self.decoder(context.unsqueeze(1), tasks.keys, x.action_mask).squeeze(1)
@@ -272,7 +273,7 @@ class CapAMNet(nn.Module):
         if self.prior == "expert":
             logits = logits + self._expert_bonus(x, logits.dtype)
         if self.distance_prior:
-            here = x.robot_features[torch.arange(x.robot.shape[0]), x.robot, :2]
+            here = x.robot_features[rows, x.robot, :2]
             bias = self._distance_bias(here, x, x.action_mask[:, 1:], context)
             logits = torch.cat([logits[:, :1], logits[:, 1:] + bias.to(logits.dtype)], -1)
         logits = logits.masked_fill(~x.action_mask, -math.inf)
@@ -281,7 +282,7 @@ class CapAMNet(nn.Module):
         if self.peer_share:
             every = self.forward_robots(x, tasks)  # (B, R, 1 + T)
             decider = torch.zeros(every.shape[:2], dtype=torch.bool, device=every.device)
-            decider[torch.arange(every.shape[0]), x.robot] = True
+            decider[rows, x.robot] = True
             every = torch.where(decider.unsqueeze(-1), logp.unsqueeze(1), every)
             shared = peer_share(logp.float(), every.float(), self.peer_gain.float())
             logp = torch.log_softmax(shared, -1).to(logp.dtype)
