@@ -141,12 +141,12 @@ def measure(spec: dict[str, Any]) -> dict[str, Any]:
             update = ppo.MicroBatchPPO.train
             in_updates = [0]
 
-            def counted(self: Any) -> None:
+            def counting_update(self: Any) -> None:
                 before = counter.get_total_flops()
                 update(self)
                 in_updates[0] += counter.get_total_flops() - before
 
-            ppo.MicroBatchPPO.train = counted  # type: ignore[method-assign]
+            ppo.MicroBatchPPO.train = counting_update  # type: ignore[method-assign]
         with counter if counter is not None else nullcontext():
             training.train(config, progress=False, log=lambda s: None)
         if counter is not None:
@@ -332,8 +332,8 @@ def main(argv: list[str] | None = None) -> int:
     rule = "|---|---|---|---|---|---|---|"
     peak = None
     if args.flops:
-        where = {"peak": True, "threads": args.threads, "device": args.device}
-        peak = run_worker(where, None)["peak"]
+        peak_spec = {"peak": True, "threads": args.threads, "device": args.device}
+        peak = run_worker(peak_spec, None)["peak"]
         print(
             f"matrix-product peak: {peak / 1e9:.1f} GFLOP/s (float32, {args.device}, "
             f"{args.threads} thread(s)); the floor of every row is the new code's device's"
@@ -341,6 +341,7 @@ def main(argv: list[str] | None = None) -> int:
         header += " MFLOP/step collect | MFLOP/step update | floor steps/s | floor vs old |"
         rule += "---|---|---|---|"
     print(header + "\n" + rule, flush=True)
+    on = "" if args.device == "cpu" else f", {args.device}"
     rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="mrta-old-") as tmp:
         tree = None if args.no_old else export_old(args.old_ref, Path(tmp), args.old_tar)
@@ -365,7 +366,6 @@ def main(argv: list[str] | None = None) -> int:
                 for width in widths:
                     arch = {**base["arch"], "hidden": width}
                     suffix = "" if width == args.hidden else f", h={width}"
-                    on = "" if args.device == "cpu" else f", {args.device}"
                     for precision in args.precision:
                         new = {"vec": "batched", "observation": "v1", "precision": precision}
                         if args.device != "cpu":
